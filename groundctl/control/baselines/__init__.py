@@ -1,0 +1,1 @@
+"""The paper's comparison controllers and PX4's own, each behind :class:`OuterLoopController`."""

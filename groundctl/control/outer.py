@@ -1,0 +1,103 @@
+"""The outer-loop interface and the paper's position P + velocity MCPCC (DESIGN 3.2).
+
+Every outer-loop controller (``cfo-mcpcc``, ``ieso-mcpcc`` and the baselines) takes a
+:class:`VehicleState` and a :class:`Reference` each tick and returns an attitude-thrust
+setpoint plus its internals. The observer inside MCPCC is a swappable part: CFO2 for
+``cfo-mcpcc``, IESO for ``ieso-mcpcc``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from groundctl.control.differentiators import HOD2
+from groundctl.control.laws import mcpcc_first_order
+from groundctl.control.observers import FirstOrderObserver
+from groundctl.control.poles import validate_poles
+from groundctl.control.thrust import setpoint_from_virtual_control
+from groundctl.control.types import (
+    KnownModel,
+    OuterLoopInternals,
+    OuterLoopOutput,
+    OutputLimits,
+    Reference,
+    VehicleState,
+    vec3,
+)
+
+Triple = tuple[float, float, float]
+
+
+class OuterLoopController(Protocol):
+    """One tick of position control: state + reference → attitude-thrust setpoint."""
+
+    def reset(self, state: VehicleState, reference: Reference) -> None:
+        """Start from ``state`` with observers at rest and no disturbance estimate."""
+        ...
+
+    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+        """Advance by ``dt`` seconds and return the setpoint to send with its internals."""
+        ...
+
+
+@dataclass(frozen=True)
+class MCPCCConfig:
+    """Position P + velocity MCPCC, paper Table 2 (x, y, z)."""
+
+    k_p: Triple = (0.5, 0.5, 5.5)
+    """Position gain ``k_ip`` (1/s), eq. (8)."""
+    k_v: Triple = (6.0, 6.0, 6.0)
+    """Velocity-error pole ``k_iv`` (1/s): ``ė = −k_iv e``, eq. (12)."""
+    hod_c: Triple = (5.0, 5.0, 5.0)
+    """HOD2 pole ``c_i`` (rad/s), eq. (36)."""
+    observer_omega: Triple = (3.0, 3.0, 3.0)
+    """Observer pole ``ω`` (CFO2, eq. 23) or ``ω_e`` (IESO, eq. 33) in rad/s."""
+    limits: OutputLimits = field(default_factory=OutputLimits)
+
+    def __post_init__(self) -> None:
+        for name in ("k_p", "k_v", "hod_c", "observer_omega"):
+            validate_poles("MCPCC", name, vec3(getattr(self, name), name))
+
+
+class MCPCCPositionController:
+    """Position P (eq. 8–9) → HOD2 on ``v'_d`` (eq. 35–36) → observer → MCPCC (eq. 39)
+    → desired attitude and thrust (eq. 3–4, DESIGN 3.2.5–6)."""
+
+    def __init__(
+        self,
+        config: MCPCCConfig,
+        model: KnownModel,
+        dt: float,
+        observer: FirstOrderObserver,
+    ) -> None:
+        self.config = config
+        self.model = model
+        self.k_p = vec3(config.k_p, "k_p")
+        self.k_v = vec3(config.k_v, "k_v")
+        self.hod = HOD2(vec3(config.hod_c, "hod_c"), dt)
+        self.observer = observer
+        self.b = model.input_gain
+        self.f_k = model.known_accel
+
+    def reset(self, state: VehicleState, reference: Reference) -> None:
+        v_ref = self.k_p * (reference.position - state.position) + reference.velocity
+        self.hod.reset(v_ref)
+        self.observer.reset(state.velocity)
+
+    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+        v = state.velocity
+        v_ref = self.k_p * (reference.position - state.position) + reference.velocity
+        _, v_ref_rate = self.hod.step(dt, v_ref)
+        f_hat = self.observer.estimate(v)
+        accel = self.k_v * (v_ref - v) + v_ref_rate
+        u = mcpcc_first_order(self.k_v, v_ref - v, v_ref_rate, f_hat, self.f_k, self.b)
+        setpoint, applied = setpoint_from_virtual_control(
+            u, reference.yaw, self.model, self.config.limits
+        )
+        self.observer.advance(dt, v, self.b * applied + self.f_k)
+        return OuterLoopOutput(
+            setpoint, OuterLoopInternals(f_hat, accel, v_ref, np.asarray(v_ref_rate))
+        )

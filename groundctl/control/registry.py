@@ -1,0 +1,134 @@
+"""Outer-loop controllers by name: the one place CLI, missions and reports look them up."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from groundctl.control.baselines.ladrc import LADRCConfig, LADRCPositionController
+from groundctl.control.baselines.nladrc import NLADRCConfig, NLADRCPositionController
+from groundctl.control.baselines.nlmpc import NLMPCConfig, NLMPCPositionController
+from groundctl.control.baselines.px4_pid import PX4PIDConfig, PX4PIDPositionController
+from groundctl.control.observers import CFO2, IESO
+from groundctl.control.outer import MCPCCConfig, MCPCCPositionController, OuterLoopController
+from groundctl.control.types import ConfigError, KnownModel, OutputLimits, vec3
+
+
+def _cfo_mcpcc(config: Any, model: KnownModel, dt: float) -> OuterLoopController:
+    return MCPCCPositionController(config, model, dt, CFO2(vec3(config.observer_omega, "ω"), dt))
+
+
+def _ieso_mcpcc(config: Any, model: KnownModel, dt: float) -> OuterLoopController:
+    return MCPCCPositionController(config, model, dt, IESO(vec3(config.observer_omega, "ω"), dt))
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A named outer-loop controller: its config type, factory and loop rate."""
+
+    name: str
+    summary: str
+    config_type: type
+    build: Callable[[Any, KnownModel, float], OuterLoopController]
+    rate_hz: float = 100.0
+    """Default outer-loop rate; faster where the published gains need it."""
+
+
+CONTROLLERS: dict[str, ControllerSpec] = {
+    spec.name: spec
+    for spec in (
+        ControllerSpec(
+            "cfo-mcpcc",
+            "position P + velocity MCPCC with CFO2 (the paper's)",
+            MCPCCConfig,
+            _cfo_mcpcc,
+        ),
+        ControllerSpec(
+            "ieso-mcpcc",
+            "position P + velocity MCPCC with the Type-II IESO",
+            MCPCCConfig,
+            _ieso_mcpcc,
+        ),
+        ControllerSpec(
+            "ladrc", "LADRC, eq. (48), linear ESO", LADRCConfig, LADRCPositionController
+        ),
+        ControllerSpec(
+            "nladrc",
+            "Han's NLADRC: fhan TD + NLSEF + fal NESO",
+            NLADRCConfig,
+            NLADRCPositionController,
+            rate_hz=250.0,
+        ),
+        ControllerSpec(
+            "nlmpc", "input-bounded MPC, N = 10, offset-free", NLMPCConfig, NLMPCPositionController
+        ),
+        ControllerSpec(
+            "px4-pid",
+            "PX4's cascaded position/velocity PID, PX4 defaults",
+            PX4PIDConfig,
+            PX4PIDPositionController,
+        ),
+    )
+}
+
+
+def controller_spec(name: str) -> ControllerSpec:
+    """The spec for ``name``, or a ConfigError listing the known names."""
+    try:
+        return CONTROLLERS[name]
+    except KeyError:
+        raise ConfigError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}") from None
+
+
+def _convert(field_type: Any, value: Any, where: str) -> Any:
+    if field_type in (OutputLimits, "OutputLimits"):
+        if isinstance(value, OutputLimits):
+            return value
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where} must be a table of limits, got {value!r}")
+        return _replace(OutputLimits(), value, where)
+    if isinstance(value, list):
+        return tuple(value)
+    return value
+
+
+def _replace(base: Any, overrides: Mapping[str, Any], where: str) -> Any:
+    fields = {f.name: f for f in dataclasses.fields(base)}
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown parameter(s) {', '.join(unknown)}; valid: {', '.join(fields)}"
+        )
+    changes = {
+        key: _convert(fields[key].type, value, f"{where}.{key}") for key, value in overrides.items()
+    }
+    try:
+        return dataclasses.replace(base, **changes)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def make_config(name: str, overrides: Mapping[str, Any] | None = None) -> Any:
+    """The controller's default config (paper / PX4 values) with ``overrides`` applied."""
+    spec = controller_spec(name)
+    return _replace(spec.config_type(), overrides or {}, name)
+
+
+def make_controller(
+    name: str, model: KnownModel, dt: float | None = None, config: Any = None
+) -> OuterLoopController:
+    """Build controller ``name`` for ``model`` at step ``dt`` (default: its ``rate_hz``)."""
+    spec = controller_spec(name)
+    if config is None:
+        config = spec.config_type()
+    elif not isinstance(config, spec.config_type):
+        raise ConfigError(
+            f"{name} takes a {spec.config_type.__name__}, got {type(config).__name__}"
+        )
+    step = 1.0 / spec.rate_hz if dt is None else dt
+    try:
+        return spec.build(config, model, step)
+    except ConfigError as exc:
+        raise ConfigError(f"{name} at {1.0 / step:g} Hz: {exc}") from None

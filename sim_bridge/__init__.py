@@ -1,0 +1,1 @@
+"""sim_bridge: a simulated PX4 quadrotor — dynamics, disturbances, inner loop, wire protocols."""

@@ -1,0 +1,1 @@
+"""Vehicle dynamics: pure, deterministic models integrated with explicit steps."""
