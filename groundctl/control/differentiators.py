@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from groundctl.control.poles import EulerBlock, hod2_gains, hod3_gains, validate_poles
-from groundctl.control.types import ConfigError, Vec, require_dt
+from groundctl.control.types import ConfigError, Vec, require_dt, state_like
 
 
 class HOD2(EulerBlock):
@@ -30,8 +30,8 @@ class HOD2(EulerBlock):
 
     def reset(self, y: npt.ArrayLike, rate: npt.ArrayLike = 0.0) -> None:
         """Start at rest on ``y`` with derivative ``rate``."""
-        self.z1 = np.broadcast_to(np.asarray(y, dtype=np.float64), self.h1.shape).copy()
-        self.z2 = np.broadcast_to(np.asarray(rate, dtype=np.float64), self.h1.shape).copy()
+        self.z1 = state_like(y, self.h1.shape)
+        self.z2 = state_like(rate, self.z1.shape)
 
     def step(self, dt: float, y: Vec) -> tuple[Vec, Vec]:
         """One step: returns ``(ŷ, ŷ̇)`` for input ``y``, then advances the state."""
@@ -62,9 +62,9 @@ class HOD3(EulerBlock):
 
     def reset(self, y: npt.ArrayLike) -> None:
         """Start at rest on ``y``."""
-        self.z1 = np.broadcast_to(np.asarray(y, dtype=np.float64), self.h1.shape).copy()
-        self.z2 = np.zeros_like(self.h1)
-        self.z3 = np.zeros_like(self.h1)
+        self.z1 = state_like(y, self.h1.shape)
+        self.z2 = np.zeros_like(self.z1)
+        self.z3 = np.zeros_like(self.z1)
 
     def step(self, dt: float, y: Vec) -> tuple[Vec, Vec, Vec]:
         """One step: returns ``(ŷ, ŷ̇, ŷ̈)`` for input ``y``, then advances the state."""

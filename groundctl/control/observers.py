@@ -27,7 +27,7 @@ from groundctl.control.poles import (
     monic_roots,
     validate_poles,
 )
-from groundctl.control.types import ConfigError, Vec
+from groundctl.control.types import ConfigError, Vec, state_like
 
 
 class FirstOrderObserver(Protocol):
@@ -57,10 +57,6 @@ def _poles_per_axis(coefficient_rows: list[Vec]) -> npt.NDArray[np.complex128]:
     return np.concatenate([monic_roots(stacked[:, i]) for i in range(stacked.shape[1])])
 
 
-def _like(value: npt.ArrayLike, shape: tuple[int, ...]) -> Vec:
-    return np.broadcast_to(np.asarray(value, dtype=np.float64), shape).copy()
-
-
 class CFO2(EulerBlock):
     """Second-order CFO for a first-order plant, eq. (20–23).
 
@@ -77,8 +73,8 @@ class CFO2(EulerBlock):
         self.z2 = np.zeros_like(self.l)
 
     def reset(self, y: Vec, f_hat: npt.ArrayLike = 0.0) -> None:
-        self.z1 = _like(y, self.l.shape)
-        self.z2 = _like(f_hat, self.l.shape)
+        self.z1 = state_like(y, self.l.shape)
+        self.z2 = state_like(f_hat, self.z1.shape)
 
     def estimate(self, y: Vec) -> Vec:
         result: Vec = self.z2 + self.l * (y - self.z1)
@@ -109,9 +105,9 @@ class CFO3(EulerBlock):
         self.z3 = np.zeros_like(self.l1)
 
     def reset(self, x1: Vec, x2: Vec, f_hat: npt.ArrayLike = 0.0) -> None:
-        self.z1 = _like(x1, self.l1.shape)
-        self.z2 = _like(x2, self.l1.shape)
-        self.z3 = _like(f_hat, self.l1.shape)
+        self.z1 = state_like(x1, self.l1.shape)
+        self.z2 = state_like(x2, self.z1.shape)
+        self.z3 = state_like(f_hat, self.z1.shape)
 
     def _innovation(self, x1: Vec, x2: Vec) -> Vec:
         result: Vec = self.l2 * (x1 - self.z1) + self.l1 * (x2 - self.z2)
@@ -156,9 +152,10 @@ class LESO(EulerBlock):
         return cls(bandwidth_gains(omega_o, order + 1), dt)
 
     def reset(self, y: Vec, f_hat: npt.ArrayLike = 0.0) -> None:
-        self.z = np.zeros_like(self.betas)
-        self.z[0] = _like(y, self.betas.shape[1:])
-        self.z[-1] = _like(f_hat, self.betas.shape[1:])
+        y0 = state_like(y, self.betas.shape[1:])
+        self.z = np.zeros((self.order + 1, *y0.shape))
+        self.z[0] = y0
+        self.z[-1] = f_hat
 
     def estimate(self, y: Vec) -> Vec:
         """``f̂ = z_n``: the LESO has no direct feed-through from ``y``."""
@@ -195,9 +192,9 @@ class IESO(EulerBlock):
         self.w2 = np.zeros_like(self.le1)
 
     def reset(self, y: Vec, f_hat: npt.ArrayLike = 0.0) -> None:
-        self.z = _like(y, self.le1.shape)
-        self.w1 = _like(f_hat, self.le1.shape) / self.le3
-        self.w2 = np.zeros_like(self.le1)
+        self.z = state_like(y, self.le1.shape)
+        self.w1 = state_like(f_hat, self.z.shape) / self.le3
+        self.w2 = np.zeros_like(self.w1)
 
     def estimate(self, y: Vec) -> Vec:
         result: Vec = self.le3 * self.w1 + self.le2 * self.w2

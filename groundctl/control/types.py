@@ -34,6 +34,13 @@ def vec3(values: npt.ArrayLike, name: str) -> Vec:
     return arr
 
 
+def state_like(value: npt.ArrayLike, shape: tuple[int, ...]) -> Vec:
+    """A fresh float64 state array holding ``value``, shaped as ``value`` and ``shape``
+    broadcast together (scalar gains serve any number of axes)."""
+    arr = np.asarray(value, dtype=np.float64)
+    return np.array(np.broadcast_to(arr, np.broadcast_shapes(shape, arr.shape)))
+
+
 def require_positive(name: str, values: npt.ArrayLike) -> None:
     """Raise ConfigError unless every value is finite and > 0."""
     arr = np.atleast_1d(np.asarray(values, dtype=np.float64))

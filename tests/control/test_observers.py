@@ -24,7 +24,7 @@ RNG = np.random.default_rng(7)
 
 def run_second_order(observer, dt, t_end, a=A, measure_rate=True):
     """Double integrator ẍ = a t² (u = 0), states sampled exactly; returns t, f − f̂."""
-    ts = np.arange(int(round(t_end / dt)) + 1) * dt
+    ts = np.arange(round(t_end / dt) + 1) * dt
     errors = np.empty_like(ts)
     for k, t in enumerate(ts):
         x1, x2 = a * t**4 / 12, a * t**3 / 3
@@ -39,7 +39,7 @@ def run_second_order(observer, dt, t_end, a=A, measure_rate=True):
 
 def run_first_order(observer, dt, t_end, f, y, inputs=None):
     """ẏ = f(t) + u_k with u_k held over each step; returns t, f − f̂."""
-    ts = np.arange(int(round(t_end / dt)) + 1) * dt
+    ts = np.arange(round(t_end / dt) + 1) * dt
     errors = np.empty_like(ts)
     integral_u = 0.0
     for k, t in enumerate(ts):
@@ -118,7 +118,7 @@ def test_ieso_is_type_two():
 def test_known_input_is_removed_exactly(make):
     """The observers are fed b·u of the applied input: it must not leak into f̂."""
     dt, t_end = 1e-3, 6.0
-    n = int(round(t_end / dt)) + 1
+    n = round(t_end / dt) + 1
     inputs = RNG.uniform(-5, 5, n)
     f, y = (lambda t: 2.0 + 0.5 * t), (lambda t: 2.0 * t + 0.25 * t**2)
     _, with_u = run_first_order(make(dt), dt, t_end, f, y, inputs)

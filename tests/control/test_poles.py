@@ -47,10 +47,10 @@ def test_hod3_places_triple_c(c):
 
 @pytest.mark.parametrize(("omega", "gamma"), [(3.0, 3.0), (7.3, 3.0), (2.0, 5.0)])
 def test_cfo2_places_omega_and_gamma_omega(omega, gamma):
-    l, lam = cfo2_gains(omega, gamma)
+    gain, lam = cfo2_gains(omega, gamma)
     if gamma == 3.0:
-        assert (l, lam) == pytest.approx((4 * omega, 3 * omega / 4))  # eq. (23)
-    assert_roots([l, lam * l], [-omega, -gamma * omega])
+        assert (gain, lam) == pytest.approx((4 * omega, 3 * omega / 4))  # eq. (23)
+    assert_roots([gain, lam * gain], [-omega, -gamma * omega])
 
 
 def test_cfo3_alpha4_matches_eq34():
