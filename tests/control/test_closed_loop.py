@@ -61,9 +61,7 @@ def test_velocity_error_dynamics_are_the_designed_pole():
     assert np.max(np.abs(err - e0 * np.exp(-k * ts))) < k * DT * e0
 
 
-def run_angle_loop(
-    use_f_hat, disturbance, y0=0.0, t_end=10.0, k1=16.0, k2=16.0, dt=DT, slope=0.1
-):
+def run_angle_loop(use_f_hat, disturbance, y0=0.0, t_end=10.0, k1=16.0, k2=16.0, dt=DT, slope=0.1):
     """Eq. (7): ÿ = f(t) + u/I, HOD3 on y_d = slope·t, CFO3 on (y, ẏ), eq. (40)."""
     inertia = 0.02145
     plant = SecondOrderPlant(np.array([1 / inertia]), disturbance, np.array([y0]), np.zeros(1))

@@ -6,9 +6,13 @@ acceleration setpoint → thrust vector scaled by the hover thrust, tilt-limited
 (``limitTilt``), vertical priority with a horizontal margin (``MPC_THR_XY_MARG``) →
 attitude at the commanded yaw (``bodyzToAttitude``). Anti-windup as PX4: the vertical
 integrator freezes at the thrust limits and is bounded by g; the horizontal one uses
-tracking anti-windup (Rundqwist 1990) with gain ``2/MPC_XY_VEL_P_ACC``. Defaults are PX4's
-(main, August 2025). PX4 reads ``vel_dot`` from its estimator; here it is the measured
-velocity differentiated and low-passed at ``vel_deriv_cutoff_hz``.
+tracking anti-windup (Rundqwist 1990) with gain ``2/MPC_XY_VEL_P_ACC``. The hover thrust
+comes from PX4's hover-thrust estimator (``MPC_USE_HTE = 1``, the default): without it the
+horizontal anti-windup, which measures produced acceleration as ``thrust_xy·g/hover``,
+leaves a steady offset whenever a vertical disturbance (lift, payload) moves the thrust
+off hover. Defaults are PX4's (main, August 2025). PX4 reads ``vel_dot`` from its
+estimator; here it is the measured velocity differentiated and low-passed at
+``vel_deriv_cutoff_hz``.
 """
 
 from __future__ import annotations
@@ -61,9 +65,20 @@ class PX4PIDConfig:
     """MPC_Z_VEL_MAX_DN (m/s)"""
     thr_xy_margin: float = 0.3
     """MPC_THR_XY_MARG"""
-    hover_thrust: float | None = None
-    """MPC_THR_HOVER; None uses the vehicle's ``m g / T_max``, which PX4's hover-thrust
-    estimator (MPC_USE_HTE = 1, the default) converges to."""
+    hover_thrust: float = 0.5
+    """MPC_THR_HOVER: the estimator's initial value."""
+    hover_thrust_estimator: bool = True
+    """MPC_USE_HTE"""
+    hte_ht_noise: float = 0.0036
+    """HTE_HT_NOISE: hover-thrust process noise (1/s)."""
+    hte_ht_err_init: float = 0.1
+    """HTE_HT_ERR_INIT: initial hover-thrust standard deviation."""
+    hte_acc_gate: float = 3.0
+    """HTE_ACC_GATE: innovation gate (standard deviations)."""
+    hte_vxy_thr: float = 10.0
+    """HTE_VXY_THR: no fusion above this horizontal speed (m/s)."""
+    hte_vz_thr: float = 2.0
+    """HTE_VZ_THR: no fusion above this vertical speed (m/s)."""
     vel_deriv_cutoff_hz: float = 5.0
     """Low-pass on the velocity derivative for the D term (Hz)."""
     limits: OutputLimits = field(default_factory=OutputLimits)
@@ -84,8 +99,68 @@ class PX4PIDConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ConfigError(f"PX4-PID {name} must be finite and >= 0, got {value!r}")
-        if self.hover_thrust is not None and not (0.0 < self.hover_thrust < 1.0):
-            raise ConfigError(f"PX4-PID hover_thrust must be in (0, 1), got {self.hover_thrust!r}")
+        if not (0.1 <= self.hover_thrust <= 0.9):
+            raise ConfigError(
+                f"PX4-PID hover_thrust must be in [0.1, 0.9], got {self.hover_thrust!r}"
+            )
+        for name in (
+            "hte_ht_noise",
+            "hte_ht_err_init",
+            "hte_acc_gate",
+            "hte_vxy_thr",
+            "hte_vz_thr",
+        ):
+            validate_poles("PX4-PID", name, getattr(self, name))
+
+
+class HoverThrustEKF:
+    """PX4's ``ZeroOrderHoverThrustEkf``: one state, the hover thrust ``Th``, observed
+    through vertical acceleration (up positive) ``a = g T/Th − g`` with ``T`` the
+    normalised vertical thrust; the measurement noise is learnt from the residuals,
+    innovations past the gate are rejected, and a long rejection streak bumps the state
+    variance so a sudden change (payload) is re-learnt."""
+
+    NOISE_LEARNING_TIME_CONSTANT = 2.0
+    LPF_TIME_CONSTANT = 1.0
+
+    def __init__(self, config: PX4PIDConfig, gravity: float) -> None:
+        self.g = gravity
+        self.hover = config.hover_thrust
+        self.state_var = config.hte_ht_err_init**2
+        self.process_var = config.hte_ht_noise**2
+        self.gate = config.hte_acc_gate
+        self.acc_var = 5.0
+        self.residual_lpf = 0.0
+        self.signed_test_ratio_lpf = 0.0
+
+    def update(self, dt: float, acc_up: float, thrust_up: float) -> float:
+        """Predict over ``dt`` and fuse one acceleration sample; returns the estimate."""
+        self.state_var += self.process_var * dt * dt
+        h_jac = -self.g * thrust_up / self.hover**2
+        innov_var = max(h_jac * self.state_var * h_jac + self.acc_var, self.acc_var)
+        innov = acc_up - (self.g * thrust_up / self.hover - self.g)
+        gain = self.state_var * h_jac / innov_var
+        test_ratio = innov * innov / (self.gate * self.gate * innov_var)
+        residual = innov
+        if test_ratio < 1.0:
+            self.hover = min(max(self.hover + gain * innov, 0.1), 0.9)
+            self.state_var = min(max((1.0 - gain * h_jac) * self.state_var, 1e-10), 1.0)
+            residual = acc_up - (self.g * thrust_up / self.hover - self.g)
+        elif abs(self.signed_test_ratio_lpf) > 0.2:
+            self.state_var += 1e3 * self.process_var * dt
+        alpha = dt / (self.LPF_TIME_CONSTANT + dt)
+        self.residual_lpf = (1 - alpha) * self.residual_lpf + alpha * residual
+        signed = min(max(math.copysign(test_ratio, innov), -1.0), 1.0)
+        self.signed_test_ratio_lpf = (1 - alpha) * self.signed_test_ratio_lpf + alpha * signed
+        alpha = dt / (self.NOISE_LEARNING_TIME_CONSTANT + dt)
+        unbiased = residual - self.residual_lpf
+        self.acc_var = min(
+            max(
+                (1 - alpha) * self.acc_var + alpha * (unbiased**2 + h_jac**2 * self.state_var), 1.0
+            ),
+            400.0,
+        )
+        return self.hover
 
 
 def constrain_xy(first: Vec, second: Vec, limit: float) -> Vec:
@@ -111,7 +186,8 @@ class PX4PIDPositionController:
         self.config = config
         self.model = model
         self.g = model.gravity
-        self.hover = model.hover_thrust if config.hover_thrust is None else config.hover_thrust
+        self.hover = config.hover_thrust
+        self.hte = HoverThrustEKF(config, model.gravity)
         self.pos_p = np.array([config.xy_p, config.xy_p, config.z_p])
         self.vel_p = np.array([config.xy_vel_p, config.xy_vel_p, config.z_vel_p])
         self.vel_i = np.array([config.xy_vel_i, config.xy_vel_i, config.z_vel_i])
@@ -119,12 +195,32 @@ class PX4PIDPositionController:
         self.vel_int = np.zeros(3)
         self.vel_dot = np.zeros(3)
         self.prev_velocity = np.zeros(3)
+        self.prev_thrust_up = 0.0
+        self.acc_sp = np.zeros(3)
         self.f_hat = np.full(3, np.nan)
 
     def reset(self, state: VehicleState, reference: Reference) -> None:
         self.vel_int = np.zeros(3)
         self.vel_dot = np.zeros(3)
         self.prev_velocity = state.velocity.copy()
+        self.prev_thrust_up = 0.0
+        self.acc_sp = np.zeros(3)
+        self.hover = self.config.hover_thrust
+        self.hte = HoverThrustEKF(self.config, self.g)
+
+    def _update_hover_thrust(self, dt: float, state: VehicleState) -> None:
+        """Run the estimator (in flight, below its speed gates) and hand the new hover
+        thrust to the controller the way PX4's ``updateHoverThrust`` does, shifting the
+        vertical integrator so the thrust output does not jump."""
+        cfg, v = self.config, state.velocity
+        in_flight = self.prev_thrust_up > self.config.limits.thrust_min
+        slow = math.hypot(v[0], v[1]) < cfg.hte_vxy_thr and abs(v[2]) < cfg.hte_vz_thr
+        if not (cfg.hover_thrust_estimator and in_flight and slow):
+            return
+        new = self.hte.update(dt, -float(self.vel_dot[2]), self.prev_thrust_up)
+        g = self.g
+        self.vel_int[2] += (self.acc_sp[2] - g) * self.hover / new + g - self.acc_sp[2]
+        self.hover = new
 
     def _velocity_setpoint(self, state: VehicleState, reference: Reference) -> Vec:
         cfg = self.config
@@ -137,11 +233,13 @@ class PX4PIDPositionController:
         return vel_sp
 
     def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
-        cfg, lim, g, hover = self.config, self.config.limits, self.g, self.hover
+        cfg, lim, g = self.config, self.config.limits, self.g
         alpha = dt / (dt + 1.0 / (2.0 * math.pi * cfg.vel_deriv_cutoff_hz))
         raw_dot = (state.velocity - self.prev_velocity) / dt
         self.vel_dot = self.vel_dot + alpha * (raw_dot - self.vel_dot)
         self.prev_velocity = state.velocity.copy()
+        self._update_hover_thrust(dt, state)
+        hover = self.hover
 
         vel_sp = self._velocity_setpoint(state, reference)
         vel_error = vel_sp - state.velocity
@@ -188,6 +286,8 @@ class PX4PIDPositionController:
         self.vel_int = self.vel_int + vel_error * self.vel_i * dt
         self.vel_int[2] = min(abs(self.vel_int[2]), g) * math.copysign(1.0, self.vel_int[2])
 
+        self.acc_sp = acc_sp
+        self.prev_thrust_up = -float(thr_sp[2])
         # thrustToAttitude / bodyzToAttitude.
         magnitude = float(np.linalg.norm(thr_sp))
         axis = -thr_sp / magnitude
