@@ -1,35 +1,22 @@
 """Every outer-loop controller behind one interface, on the same plant (eq. 1)."""
 
-import math
-
 import numpy as np
 import pytest
 
+from groundctl.bench.design_model import STANDARD_VEHICLE, STEADY_WIND, circle, fly_design_model
 from groundctl.control.baselines.nlmpc import NLMPCConfig, NLMPCPositionController
 from groundctl.control.baselines.px4_pid import constrain_xy
 from groundctl.control.registry import CONTROLLERS, make_config, make_controller
-from groundctl.control.types import ConfigError, KnownModel, Reference
-from sim_bridge.dynamics.paper_plants import TranslationalPlant
+from groundctl.control.types import ConfigError, Reference
 
-MODEL = KnownModel(mass=2.125, max_thrust=2.125 * 9.80665 / 0.45)
-DISTURBANCE = np.array([1.5, -1.0, -0.8])  # m/s²: a steady wind force and a lift loss
+MODEL = STANDARD_VEHICLE
+DISTURBANCE = STEADY_WIND  # m/s²: a steady wind force and a lift change
 SETTLE_S = {"px4-pid": 60.0}  # PX4's velocity integrator (I = 0.4) is the slowest
 
 
 def fly(name, t_end, disturbance, reference_at):
-    spec = CONTROLLERS[name]
-    dt = 1.0 / spec.rate_hz
-    controller = make_controller(name, MODEL)
-    plant = TranslationalPlant(MODEL, disturbance, position=np.array([0.0, 0.0, -1.0]))
-    controller.reset(plant.state(), reference_at(0.0))
-    errors, outputs = [], []
-    for n in range(round(t_end / dt)):
-        reference = reference_at(n * dt)
-        out = controller.step(dt, plant.state(), reference)
-        plant.step(dt, out.setpoint)
-        errors.append(plant.state().position - reference_at((n + 1) * dt).position)
-        outputs.append(out)
-    return np.array(errors), outputs
+    flight = fly_design_model(name, t_end, disturbance, reference_at)
+    return flight.errors, flight.outputs
 
 
 def hover(t):
@@ -69,18 +56,8 @@ def test_px4_pid_has_no_disturbance_estimate():
     assert np.all(np.isnan(outputs[-1].internals.f_hat))
 
 
-def circle(t, radius=1.0, rate=0.5):
-    c, s = math.cos(rate * t), math.sin(rate * t)
-    return Reference(
-        np.array([radius * c, radius * s, -1.0]),
-        np.array([-radius * rate * s, radius * rate * c, 0.0]),
-        np.array([-radius * rate**2 * c, -radius * rate**2 * s, 0.0]),
-    )
-
-
 def circle_rmse(name):
-    errors, _ = fly(name, 40.0, lambda t: DISTURBANCE, circle)
-    return math.sqrt(np.mean(np.sum(errors[len(errors) // 2 :] ** 2, axis=1)))
+    return fly_design_model(name, 40.0, lambda t: DISTURBANCE, circle).rmse()
 
 
 def test_ladrc_lags_the_circle_exactly_as_its_published_gains_predict():

@@ -1,0 +1,109 @@
+"""``groundctl``: the ground application's command line."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from collections.abc import Sequence
+
+from groundctl.control.registry import CONTROLLERS
+from groundctl.control.types import ConfigError
+
+
+def _controller_list(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in CONTROLLERS]
+    if unknown:
+        raise argparse.ArgumentTypeError(
+            f"unknown controller(s) {', '.join(unknown)}; known: {', '.join(CONTROLLERS)}"
+        )
+    return names
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from groundctl.bench.step_cost import format_table, measure_step_cost
+
+    if not args.step_cost:
+        print("groundctl bench: choose what to measure: --step-cost", file=sys.stderr)
+        return 2
+    costs = []
+    for name in args.controllers:
+        costs.append(measure_step_cost(name, steps=args.steps))
+        print(f"  measured {name}", file=sys.stderr, flush=True)
+    print("Per-step cost of each outer-loop controller (closed loop, circle under wind)")
+    print(format_table(costs))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as out:
+            json.dump([dataclasses.asdict(c) for c in costs], out, indent=2)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from groundctl.bench.design_model import STEADY_WIND, circle, fly_design_model
+
+    print(f"A 1 m circle at 0.5 rad/s under a steady disturbance {STEADY_WIND.tolist()} m/s²,")
+    print("on the paper's design model (eq. 1, ideal attitude loop), every controller at")
+    print("its published settings. Flying the 6-DOF sim over MAVLink and mocap comes with the")
+    print("console; this run exercises the control library alone.\n")
+    print(f"{'controller':<12} {'RMSE m':>8} {'max |e| m':>10}   summary")
+    for name in args.controllers:
+        flight = fly_design_model(name, args.duration, lambda t: STEADY_WIND, circle)
+        tail = flight.errors[len(flight.errors) // 2 :]
+        peak = float(abs(tail).max())
+        print(f"{name:<12} {flight.rmse():8.4f} {peak:10.4f}   {CONTROLLERS[name].summary}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="groundctl",
+        description="Offboard CFO-MCPCC flight control for PX4 quadrotors in mocap labs.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    everyone = ",".join(CONTROLLERS)
+
+    bench = commands.add_parser("bench", help="measure the controllers")
+    bench.add_argument(
+        "--step-cost",
+        action="store_true",
+        help="per-step cost (µs, median and p99) of each outer-loop controller",
+    )
+    bench.add_argument(
+        "--controllers",
+        type=_controller_list,
+        default=list(CONTROLLERS),
+        help=f"comma-separated names (default: {everyone})",
+    )
+    bench.add_argument(
+        "--steps", type=int, default=10_000, help="timed steps per controller (default: 10000)"
+    )
+    bench.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    bench.set_defaults(run=_bench)
+
+    demo = commands.add_parser("demo", help="fly every controller on the design model")
+    demo.add_argument(
+        "--controllers",
+        type=_controller_list,
+        default=list(CONTROLLERS),
+        help=f"comma-separated names (default: {everyone})",
+    )
+    demo.add_argument("--duration", type=float, default=40.0, help="seconds (default: 40)")
+    demo.set_defaults(run=_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``groundctl`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        result: int = args.run(args)
+    except ConfigError as exc:
+        print(f"groundctl: {exc}", file=sys.stderr)
+        return 2
+    return result
+
+
+if __name__ == "__main__":
+    sys.exit(main())
