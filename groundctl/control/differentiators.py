@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from groundctl.control.poles import EulerBlock, hod2_gains, hod3_gains, validate_poles
+from groundctl.control.poles import EulerBlock, describe, hod2_gains, hod3_gains, validate_poles
 from groundctl.control.types import ConfigError, Vec, require_dt, state_like
 
 
@@ -23,7 +23,7 @@ class HOD2(EulerBlock):
     def __init__(self, c: npt.ArrayLike, dt: float) -> None:
         validate_poles("HOD2", "c", c)
         c = np.asarray(c, dtype=np.float64)
-        super().__init__("HOD2", np.concatenate([-c.ravel(), -3.0 * c.ravel()]), dt)
+        super().__init__(describe("HOD2", c=c), np.concatenate([-c.ravel(), -3.0 * c.ravel()]), dt)
         self.h1, self.h2 = hod2_gains(c)
         self.z1 = np.zeros_like(c)
         self.z2 = np.zeros_like(c)
@@ -54,7 +54,7 @@ class HOD3(EulerBlock):
     def __init__(self, c: npt.ArrayLike, dt: float) -> None:
         validate_poles("HOD3", "c", c)
         c = np.asarray(c, dtype=np.float64)
-        super().__init__("HOD3", np.tile(-c.ravel(), 3), dt)
+        super().__init__(describe("HOD3", c=c), np.tile(-c.ravel(), 3), dt)
         self.h1, self.h2, self.h3 = hod3_gains(c)
         self.z1 = np.zeros_like(c)
         self.z2 = np.zeros_like(c)

@@ -23,6 +23,7 @@ from groundctl.control.poles import (
     bandwidth_gains,
     cfo2_gains,
     cfo3_gains,
+    describe,
     ieso_gains,
     monic_roots,
     validate_poles,
@@ -68,7 +69,11 @@ class CFO2(EulerBlock):
         validate_poles("CFO2", "omega", omega)
         validate_poles("CFO2", "gamma", gamma)
         self.l, self.lam = cfo2_gains(omega, gamma)
-        super().__init__("CFO2", _poles_per_axis([self.l, self.lam * self.l]), dt)
+        super().__init__(
+            describe("CFO2", omega=omega, gamma=gamma),
+            _poles_per_axis([self.l, self.lam * self.l]),
+            dt,
+        )
         self.z1 = np.zeros_like(self.l)
         self.z2 = np.zeros_like(self.l)
 
@@ -99,7 +104,9 @@ class CFO3(EulerBlock):
         validate_poles("CFO3", "omega_c", omega_c)
         self.l1, self.l2, self.lam = cfo3_gains(omega_c, alpha)
         coefficients = [self.l1, self.lam * self.l1 + self.l2, self.lam * self.l2]
-        super().__init__("CFO3", _poles_per_axis(coefficients), dt)
+        super().__init__(
+            describe("CFO3", omega_c=omega_c, alpha=alpha), _poles_per_axis(coefficients), dt
+        )
         self.z1 = np.zeros_like(self.l1)
         self.z2 = np.zeros_like(self.l1)
         self.z3 = np.zeros_like(self.l1)
@@ -142,7 +149,7 @@ class LESO(EulerBlock):
             raise ConfigError(f"LESO gains β must be finite and > 0, got {b.tolist()}")
         self.betas = b
         self.order = b.shape[0] - 1
-        super().__init__(f"LESO{self.order + 1}", _poles_per_axis(list(b)), dt)
+        super().__init__(describe(f"LESO{self.order + 1}", betas=b), _poles_per_axis(list(b)), dt)
         self.z = np.zeros_like(b)
 
     @classmethod
@@ -186,7 +193,11 @@ class IESO(EulerBlock):
         validate_poles("IESO", "omega_e", omega_e)
         validate_poles("IESO", "alpha", alpha)
         self.le1, self.le2, self.le3 = ieso_gains(omega_e, alpha)
-        super().__init__("IESO", _poles_per_axis([self.le1, self.le2, self.le3]), dt)
+        super().__init__(
+            describe("IESO", omega_e=omega_e, alpha=alpha),
+            _poles_per_axis([self.le1, self.le2, self.le3]),
+            dt,
+        )
         self.z = np.zeros_like(self.le1)
         self.w1 = np.zeros_like(self.le1)
         self.w2 = np.zeros_like(self.le1)
@@ -250,7 +261,8 @@ class NESO(EulerBlock):
         self.beta = (beta01, beta02, beta03)
         self.delta = delta
         linear = [beta01, beta02 * delta**-0.5, beta03 * delta**-0.75]
-        super().__init__("NESO (linearised in |e| <= delta)", monic_roots(linear), dt)
+        block = describe("NESO linearised in |e| <= delta", betas=self.beta, delta=delta)
+        super().__init__(block, monic_roots(linear), dt)
         self.z: Vec = np.zeros((3, 3))
 
     def reset(self, y: Vec, rate: Vec | None = None, f_hat: npt.ArrayLike = 0.0) -> None:

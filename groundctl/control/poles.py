@@ -119,6 +119,18 @@ def check_euler_stable(block: str, poles: npt.ArrayLike, dt: float) -> float:
     return euler_max_dt(p)
 
 
+def describe(block: str, **parameters: npt.ArrayLike) -> str:
+    """``"CFO2 (omega = 3)"``: a block named with the parameters that set its poles."""
+    parts = []
+    for name, value in parameters.items():
+        arr = np.atleast_1d(np.asarray(value, dtype=np.float64)).ravel()
+        shown = (
+            f"{arr[0]:g}" if np.all(arr == arr[0]) else "[" + ", ".join(f"{v:g}" for v in arr) + "]"
+        )
+        parts.append(f"{name} = {shown}")
+    return f"{block} ({', '.join(parts)})"
+
+
 def validate_poles(block: str, name: str, value: npt.ArrayLike) -> None:
     """A pole-location parameter (ω, c, a…) must be finite and positive."""
     try:

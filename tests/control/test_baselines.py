@@ -105,7 +105,9 @@ def test_overrides_are_applied_and_validated():
 
 
 def test_configuration_past_the_euler_bound_is_rejected_at_build():
-    with pytest.raises(ConfigError, match=r"cfo-mcpcc at 100 Hz: CFO2: .*unstable"):
+    with pytest.raises(
+        ConfigError, match=r"cfo-mcpcc at 100 Hz: CFO2 \(omega = 70, gamma = 3\): .*unstable"
+    ):
         make_controller("cfo-mcpcc", MODEL, 0.01, make_config("cfo-mcpcc", {"observer_omega": 70}))
     with pytest.raises(ConfigError, match=r"nladrc at 100 Hz: NESO .*needs dt < .* = 0\.006005 s"):
         make_controller("nladrc", MODEL, 0.01)

@@ -179,11 +179,26 @@ def test_neso_estimates_constant_disturbance():
 @pytest.mark.parametrize(
     ("make", "message"),
     [
-        (lambda: CFO3(2.3, 0.5 / 2.3 + 1e-6), "CFO3: forward Euler is unstable"),
-        (lambda: CFO2(3.0, 2 / 3 / 3.0 + 1e-6), "CFO2: forward Euler is unstable"),
-        (lambda: IESO(3.0, 0.5 / 3.0 + 1e-6), "IESO: forward Euler is unstable"),
-        (lambda: LESO.bandwidth(7.0, 1, 2 / 7.0 + 1e-6), "LESO2: forward Euler is unstable"),
-        (lambda: NESO(45.0, 600.0, 2000.0, 0.01, 0.01), "NESO .*unstable at dt = 0.01"),
+        (
+            lambda: CFO3(2.3, 0.5 / 2.3 + 1e-6),
+            r"CFO3 \(omega_c = 2.3, alpha = 4\): forward Euler is unstable",
+        ),
+        (
+            lambda: CFO2(3.0, 2 / 3 / 3.0 + 1e-6),
+            r"CFO2 \(omega = 3, gamma = 3\): forward Euler is unstable",
+        ),
+        (
+            lambda: IESO(3.0, 0.5 / 3.0 + 1e-6),
+            r"IESO \(omega_e = 3, alpha = 4\): forward Euler is unstable",
+        ),
+        (
+            lambda: LESO.bandwidth(7.0, 1, 2 / 7.0 + 1e-6),
+            r"LESO2 \(betas = \[14, 49\]\): forward Euler is unstable",
+        ),
+        (
+            lambda: NESO(45.0, 600.0, 2000.0, 0.01, 0.01),
+            r"NESO .*betas = \[45, 600, 2000\], delta = 0.01\): .*unstable at dt = 0.01",
+        ),
         (lambda: CFO2(-3.0, 0.01), "omega must be > 0"),
         (lambda: CFO3(float("nan"), 0.01), "omega_c must be finite"),
         (lambda: IESO(0.0, 0.01), "omega_e must be > 0"),
