@@ -7,6 +7,7 @@ Angles are unwrapped internally so yaw crossing ±π is continuous.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,7 +15,7 @@ import numpy as np
 from groundctl.control.differentiators import HOD3
 from groundctl.control.laws import mcpcc_second_order
 from groundctl.control.observers import CFO3, IESO, OnRate, SecondOrderObserver
-from groundctl.control.poles import validate_poles
+from groundctl.control.poles import mcpcc2_gains, validate_poles
 from groundctl.control.rotations import wrap_angle
 from groundctl.control.types import ConfigError, Vec, vec3
 
@@ -35,6 +36,13 @@ class AttitudeMCPCCConfig:
     """``ω_c`` (CFO3, eq. 34) or ``ω_e`` (IESO, eq. 33), rad/s."""
     observer: str = "cfo"
     """``cfo`` (CFO3) or ``ieso``."""
+
+    @classmethod
+    def from_poles(cls, a1: float, a2: float, **others: object) -> AttitudeMCPCCConfig:
+        """Gains from the error-dynamics poles ``(s + a1)(s + a2)`` (eq. 19) on every axis;
+        the paper's ``k1 = k2 = 16`` are ``a = 8 ∓ 4√3``."""
+        k1, k2 = mcpcc2_gains(a1, a2)
+        return dataclasses.replace(cls(k1=(float(k1),) * 3, k2=(float(k2),) * 3), **others)
 
     def __post_init__(self) -> None:
         for name in ("k1", "k2", "hod_c", "observer_omega"):
@@ -61,7 +69,6 @@ class AttitudeMCPCC:
         )
         self.angles = np.zeros(3)
         self.f_hat = np.zeros(3)
-        self.angle_ref = np.zeros(3)
 
     def _unwrap(self, angles: Vec) -> Vec:
         unwrapped: Vec = self.angles + wrap_angle(angles - self.angles)
@@ -81,7 +88,6 @@ class AttitudeMCPCC:
         self.angles = self._unwrap(angles)
         cmd = self.angles + wrap_angle(angle_cmd - self.angles)
         ref, ref_rate, ref_accel = self.hod.step(dt, cmd)
-        self.angle_ref = ref
         self.f_hat = self.observer.estimate(self.angles, rates)
         u = mcpcc_second_order(
             self.k1, self.k2, ref - self.angles, ref_rate - rates, ref_accel, self.f_hat, self.b
