@@ -7,7 +7,6 @@ Angles are unwrapped internally so yaw crossing ±π is continuous.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,11 +37,11 @@ class AttitudeMCPCCConfig:
     """``cfo`` (CFO3) or ``ieso``."""
 
     @classmethod
-    def from_poles(cls, a1: float, a2: float, **others: object) -> AttitudeMCPCCConfig:
-        """Gains from the error-dynamics poles ``(s + a1)(s + a2)`` (eq. 19) on every axis;
-        the paper's ``k1 = k2 = 16`` are ``a = 8 ∓ 4√3``."""
+    def from_poles(cls, a1: float, a2: float) -> AttitudeMCPCCConfig:
+        """Gains from the error-dynamics poles ``(s + a1)(s + a2)`` (eq. 19) on every axis,
+        the rest at the paper's values; the paper's ``k1 = k2 = 16`` are ``a = 8 ∓ 4√3``."""
         k1, k2 = mcpcc2_gains(a1, a2)
-        return dataclasses.replace(cls(k1=(float(k1),) * 3, k2=(float(k2),) * 3), **others)
+        return cls(k1=(float(k1),) * 3, k2=(float(k2),) * 3)
 
     def __post_init__(self) -> None:
         for name in ("k1", "k2", "hod_c", "observer_omega"):
