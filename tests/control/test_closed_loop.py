@@ -43,9 +43,10 @@ def const_plus_ramp_integral(t):
 
 def test_velocity_mcpcc_with_cfo2_rejects_constant_plus_ramp():
     ts, err = run_velocity_loop(True, const_plus_ramp_integral)
-    late = ts > 6.0
-    # Remaining error: the CFO2's half-sample residual ḟ·dt/2 (ḟ = 0.5) through ė = −k e.
-    assert np.max(np.abs(err[late])) < 0.5 * DT / 6.0 * 2
+    late = ts > 8.0  # slowest pole ω = 3: the transient is down by e^(−24)
+    # CFO2's estimate f(t_k) + ḟ·dt/2 is exactly the step average of the ramp, which is
+    # what the held input must cancel: the tracking error vanishes, not just shrinks.
+    assert np.max(np.abs(err[late])) < 1e-8
     ts, bare = run_velocity_loop(False, const_plus_ramp_integral)
     # Without f̂ the error is the disturbance over k: (2 + 0.5 t)/6, growing with t.
     np.testing.assert_allclose(bare[late], -(2 + 0.5 * ts[late]) / 6 + 0.5 / 36, rtol=2e-3)
