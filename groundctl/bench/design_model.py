@@ -70,6 +70,6 @@ def fly_design_model(
         out = controller.step(dt, state, reference)
         step_ns[n] = time.perf_counter_ns() - begin
         plant.step(dt, out.setpoint)
-        errors[n] = plant.y[:3] - reference_at((n + 1) * dt).position
+        errors[n] = plant.state().position - reference_at((n + 1) * dt).position
         outputs.append(out)
     return DesignModelFlight(dt, errors, outputs, step_ns)

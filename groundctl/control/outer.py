@@ -11,8 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import numpy as np
-
 from groundctl.control.differentiators import HOD2
 from groundctl.control.laws import mcpcc_first_order
 from groundctl.control.observers import FirstOrderObserver
@@ -98,6 +96,4 @@ class MCPCCPositionController:
             u, reference.yaw, self.model, self.config.limits
         )
         self.observer.advance(dt, v, self.b * applied + self.f_k)
-        return OuterLoopOutput(
-            setpoint, OuterLoopInternals(f_hat, accel, v_ref, np.asarray(v_ref_rate))
-        )
+        return OuterLoopOutput(setpoint, OuterLoopInternals(f_hat, accel, v_ref, v_ref_rate))

@@ -209,13 +209,16 @@ class PX4PIDPositionController:
         self.hte = HoverThrustEKF(self.config, self.g)
 
     def _update_hover_thrust(self, dt: float, state: VehicleState) -> None:
-        """Run the estimator (in flight, below its speed gates) and hand the new hover
-        thrust to the controller the way PX4's ``updateHoverThrust`` does, shifting the
-        vertical integrator so the thrust output does not jump."""
+        """Run the estimator (once a thrust has been commanded, below its speed gates) and
+        hand the new hover thrust to the controller the way PX4's ``updateHoverThrust``
+        does, shifting the vertical integrator so the thrust output does not jump.
+
+        PX4 also gates the estimator on its land detector; this controller cannot see
+        ground contact, so the runtime must only step it in the air."""
         cfg, v = self.config, state.velocity
-        in_flight = self.prev_thrust_up > self.config.limits.thrust_min
+        commanded = self.prev_thrust_up > 0.0
         slow = math.hypot(v[0], v[1]) < cfg.hte_vxy_thr and abs(v[2]) < cfg.hte_vz_thr
-        if not (cfg.hover_thrust_estimator and in_flight and slow):
+        if not (cfg.hover_thrust_estimator and commanded and slow):
             return
         new = self.hte.update(dt, -float(self.vel_dot[2]), self.prev_thrust_up)
         g = self.g
