@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from groundctl.control.poles import EulerBlock, describe, hod2_gains, hod3_gains, validate_poles
-from groundctl.control.types import ConfigError, Vec, require_dt, state_like
+from groundctl.control.types import ConfigError, Num, Vec, require_dt, state_like
 
 
 class HOD2(EulerBlock):
@@ -69,14 +69,21 @@ class HOD3(EulerBlock):
     def step(self, dt: float, y: Vec) -> tuple[Vec, Vec, Vec]:
         """One step: returns ``(ŷ, ŷ̇, ŷ̈)`` for input ``y``, then advances the state."""
         self._check_step(dt)
-        e = y - self.z1
-        value = self.z1
-        rate = self.z2 + self.h1 * e
-        accel = self.z3 + self.h2 * e
-        self.z1 = value + dt * rate
-        self.z2 = self.z2 + dt * accel
-        self.z3 = self.z3 + dt * self.h3 * e
+        value, rate, accel, self.z1, self.z2, self.z3 = hod3_update(
+            self.z1, self.z2, self.z3, self.h1, self.h2, self.h3, dt, y
+        )
         return value, rate, accel
+
+
+def hod3_update(
+    z1: Num, z2: Num, z3: Num, h1: Num, h2: Num, h3: Num, dt: float, y: Num
+) -> tuple[Num, Num, Num, Num, Num, Num]:
+    """HOD3 kernel (eq. 35, 37 corrected): ``(ŷ, ŷ̇, ŷ̈)`` from the pre-update state and
+    input ``y``, then the forward-Euler state ``(z1, z2, z3)`` after ``dt``."""
+    e = y - z1
+    rate = z2 + h1 * e
+    accel = z3 + h2 * e
+    return z1, rate, accel, z1 + dt * rate, z2 + dt * accel, z3 + dt * h3 * e
 
 
 def _fsg(x: Vec, d: Vec | float) -> Vec:

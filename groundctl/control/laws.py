@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from groundctl.control.types import Vec
+from groundctl.control.types import Num, Vec
 
 
 def mcpcc_first_order(k: Vec, error: Vec, ref_rate: Vec, f_hat: Vec, f_known: Vec, b: Vec) -> Vec:
@@ -15,11 +15,11 @@ def mcpcc_first_order(k: Vec, error: Vec, ref_rate: Vec, f_hat: Vec, f_known: Ve
 
 
 def mcpcc_second_order(
-    k1: Vec, k2: Vec, e1: Vec, e2: Vec, ref_accel: Vec, f_hat: Vec, b: Vec
-) -> Vec:
+    k1: Num, k2: Num, e1: Num, e2: Num, ref_accel: Num, f_hat: Num, b: Num
+) -> Num:
     """Second-order MCPCC, eq. (18)/(40): ``u = (k1 e1 + k2 e2 + ÿ_d − f̂)/b``.
 
     On ``ÿ = f + b u`` with ``f̂ = f`` this leaves ``ë1 + k2 ė1 + k1 e1 = 0`` (eq. 16).
+    A kernel (:mod:`groundctl.control.jit`): also compiled into the simulator's inner loop.
     """
-    u: Vec = (k1 * e1 + k2 * e2 + ref_accel - f_hat) / b
-    return u
+    return (k1 * e1 + k2 * e2 + ref_accel - f_hat) / b

@@ -28,7 +28,7 @@ from groundctl.control.poles import (
     monic_roots,
     validate_poles,
 )
-from groundctl.control.types import ConfigError, Vec, state_like
+from groundctl.control.types import ConfigError, Num, Vec, state_like
 
 
 class FirstOrderObserver(Protocol):
@@ -116,21 +116,28 @@ class CFO3(EulerBlock):
         self.z2 = state_like(x2, self.z1.shape)
         self.z3 = state_like(f_hat, self.z1.shape)
 
-    def _innovation(self, x1: Vec, x2: Vec) -> Vec:
-        result: Vec = self.l2 * (x1 - self.z1) + self.l1 * (x2 - self.z2)
-        return result
-
     def estimate(self, x1: Vec, x2: Vec) -> Vec:
-        result: Vec = self.z3 + self._innovation(x1, x2)
-        return result
+        return cfo3_estimate(self.z1, self.z2, self.z3, self.l1, self.l2, x1, x2)
 
     def advance(self, dt: float, x1: Vec, x2: Vec, known_accel: Vec) -> None:
         self._check_step(dt)
-        innovation = self._innovation(x1, x2)
-        z2 = self.z2
-        self.z2 = z2 + dt * (self.z3 + innovation + known_accel)
-        self.z3 = self.z3 + dt * self.lam * innovation
-        self.z1 = self.z1 + dt * z2
+        self.z1, self.z2, self.z3 = cfo3_update(
+            self.z1, self.z2, self.z3, self.l1, self.l2, self.lam, dt, x1, x2, known_accel
+        )
+
+
+def cfo3_estimate(z1: Num, z2: Num, z3: Num, l1: Num, l2: Num, x1: Num, x2: Num) -> Num:
+    """CFO3 kernel, eq. (24): ``f̂ = z3 + L e_o`` with ``L e_o = l2 (x1 − z1) + l1 (x2 − z2)``."""
+    return z3 + l2 * (x1 - z1) + l1 * (x2 - z2)
+
+
+def cfo3_update(
+    z1: Num, z2: Num, z3: Num, l1: Num, l2: Num, lam: Num, dt: float, x1: Num, x2: Num, a: Num
+) -> tuple[Num, Num, Num]:
+    """CFO3 kernel, eq. (24): the state after one forward-Euler step with known input ``a``:
+    ``ż1 = z2``, ``ż2 = z3 + L e_o + a``, ``ż3 = λ L e_o``."""
+    innovation = l2 * (x1 - z1) + l1 * (x2 - z2)
+    return z1 + dt * z2, z2 + dt * (z3 + innovation + a), z3 + dt * lam * innovation
 
 
 class LESO(EulerBlock):
@@ -208,16 +215,27 @@ class IESO(EulerBlock):
         self.w2 = np.zeros_like(self.w1)
 
     def estimate(self, y: Vec) -> Vec:
-        result: Vec = self.le3 * self.w1 + self.le2 * self.w2
-        return result
+        return ieso_estimate(self.w1, self.w2, self.le2, self.le3)
 
     def advance(self, dt: float, y: Vec, known_accel: Vec) -> None:
         self._check_step(dt)
-        e = y - self.z
-        f_hat = self.le3 * self.w1 + self.le2 * self.w2
-        self.z = self.z + dt * (f_hat + known_accel)
-        self.w1 = self.w1 + dt * self.w2
-        self.w2 = self.w2 + dt * (e - self.le1 * self.w2)
+        self.z, self.w1, self.w2 = ieso_update(
+            self.z, self.w1, self.w2, self.le1, self.le2, self.le3, dt, y, known_accel
+        )
+
+
+def ieso_estimate(w1: Num, w2: Num, le2: Num, le3: Num) -> Num:
+    """IESO kernel, eq. (25): ``f̂ = C(s) e = l_e3 w1 + l_e2 w2``."""
+    return le3 * w1 + le2 * w2
+
+
+def ieso_update(
+    z: Num, w1: Num, w2: Num, le1: Num, le2: Num, le3: Num, dt: float, y: Num, a: Num
+) -> tuple[Num, Num, Num]:
+    """IESO kernel, eq. (25): one forward-Euler step of ``ẑ̇ = f̂ + a`` and of ``C(s)``'s
+    states ``ẇ1 = w2, ẇ2 = −l_e1 w2 + (y − ẑ)``."""
+    f_hat = le3 * w1 + le2 * w2
+    return z + dt * (f_hat + a), w1 + dt * w2, w2 + dt * (y - z - le1 * w2)
 
 
 class OnRate:

@@ -1,4 +1,7 @@
-"""Rotations: quaternions ``[w, x, y, z]`` (body FRD → NED), ZYX Euler angles, matrices."""
+"""Rotations: quaternions ``[w, x, y, z]`` (body FRD → NED), ZYX Euler angles, matrices.
+
+The quaternion and Euler functions are kernels (:mod:`groundctl.control.jit`).
+"""
 
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ def quat_from_euler(roll: float, pitch: float, yaw: float) -> Vec:
 
 def euler_from_quat(q: Vec) -> tuple[float, float, float]:
     """ZYX ``(roll, pitch, yaw)`` of a unit quaternion; pitch clamped at ±π/2."""
-    w, x, y, z = (float(v) for v in q)
+    w, x, y, z = q[0], q[1], q[2], q[3]
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -35,14 +38,12 @@ def euler_from_quat(q: Vec) -> tuple[float, float, float]:
 
 def rotation_from_quat(q: Vec) -> Vec:
     """Rotation matrix (body → world) of a unit quaternion."""
-    w, x, y, z = (float(v) for v in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    r = np.empty((3, 3))
+    r[0, 0], r[0, 1], r[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    r[1, 0], r[1, 1], r[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r[2, 0], r[2, 1], r[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return r
 
 
 def wrap_angle(angle: Vec | float) -> Vec:

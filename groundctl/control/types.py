@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
 
 Vec = npt.NDArray[np.float64]
+
+Num = TypeVar("Num", float, Vec)
+"""A kernel argument: a float (numba loops) or a float64 array (numpy callers)."""
 
 G = 9.80665
 """Standard gravity (m/s²)."""

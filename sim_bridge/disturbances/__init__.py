@@ -1,0 +1,1 @@
+"""Wind, payloads and faults acting on the simulated vehicle (DESIGN 5.2)."""

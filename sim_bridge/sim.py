@@ -1,0 +1,541 @@
+"""The lockstep simulation: vehicle + disturbances + inner loop (+ an outer loop and a
+trajectory), on a simulated clock, deterministic for a seed (DESIGN 5).
+
+The compiled :func:`advance_vehicle` runs the inner loop at its rate and the RK4
+physics at ``physics_hz`` between outer-loop ticks; Python handles what happens at tick
+granularity — the outer controller, the setpoint transport delay, scheduled events
+(wind sources on/off, payload attach/release, motor faults) and the uniform wind.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from groundctl.control.jit import compiled
+from groundctl.control.outer import OuterLoopController
+from groundctl.control.registry import controller_spec
+from groundctl.control.rotations import quat_from_euler
+from groundctl.control.thrust import body_z_horizontal
+from groundctl.control.types import ConfigError, G, KnownModel, Reference, Vec, VehicleState
+from sim_bridge.disturbances.payloads import RigidPayload, SlungPayload, airframe
+from sim_bridge.disturbances.wind import (
+    FAN_COLUMNS,
+    TUNNEL_COLUMNS,
+    Dryden,
+    FanJet,
+    WindSource,
+    WindTunnel,
+    spatial_wind,
+)
+from sim_bridge.dynamics import quadrotor as body
+from sim_bridge.dynamics.quadrotor import Airframe, origin_position, origin_velocity
+from sim_bridge.dynamics.vehicle import PRESETS, Vehicle
+from sim_bridge.inner import attitude as inner
+from sim_bridge.inner.attitude import InnerLoopConfig, inner_gains
+
+Payload = RigidPayload | SlungPayload
+
+_spatial_wind = compiled(spatial_wind)
+_origin_position = compiled(origin_position)
+_origin_velocity = compiled(origin_velocity)
+
+# Columns of one logged row per inner-loop step.
+C_T, C_POS, C_VEL, C_QUAT, C_RATE, C_ROTOR, C_THROTTLE, C_WIND, C_LOAD = (
+    0,
+    1,
+    4,
+    7,
+    11,
+    14,
+    18,
+    22,
+    25,
+)
+C_INNER, C_THRUST_SP, C_LANDED = 28, 28 + inner.ROW_SIZE, 29 + inner.ROW_SIZE
+LOG_COLUMNS = 30 + inner.ROW_SIZE
+
+
+def advance_vehicle(
+    g: Vec,
+    s: Vec,
+    x: Vec,
+    af: Airframe,
+    fans: Vec,
+    tunnels: Vec,
+    uniform_wind: Vec,
+    q_d: Vec,
+    thrust: float,
+    rate_ff: Vec,
+    t0: float,
+    dt_inner: float,
+    substeps: int,
+    landed: bool,
+    log: Vec,
+    work: Vec,
+) -> tuple[bool, float]:
+    """Run ``log.shape[0]`` inner steps of ``substeps`` RK4 steps each from time ``t0``
+    under a fixed setpoint; ``uniform_wind`` has one row per physics step. Returns the
+    landed state and the largest touchdown speed (m/s) seen."""
+    dt = dt_inner / substeps
+    throttle = np.zeros(4)
+    wind = np.zeros(3)
+    impact_max = 0.0
+    for k in range(log.shape[0]):
+        row = log[k]
+        inner.inner_step_compiled(
+            g, s, x, q_d, thrust, rate_ff, dt_inner, landed, throttle, row[C_INNER:]
+        )
+        row[C_T] = t0 + k * dt_inner
+        row[C_POS : C_POS + 3] = _origin_position(x, af)
+        row[C_VEL : C_VEL + 3] = _origin_velocity(x, af)
+        row[C_QUAT : C_QUAT + 4] = x[body.QUAT : body.QUAT + 4]
+        row[C_RATE : C_RATE + 3] = x[body.RATE : body.RATE + 3]
+        row[C_ROTOR : C_ROTOR + 4] = x[body.ROTOR : body.ROTOR + 4]
+        row[C_THROTTLE : C_THROTTLE + 4] = throttle
+        row[C_LOAD : C_LOAD + 3] = x[body.LOAD_POS : body.LOAD_POS + 3]
+        row[C_THRUST_SP] = thrust
+        row[C_LANDED] = 1.0 if landed else 0.0
+        for i in range(substeps):
+            n = k * substeps + i
+            wind[:] = uniform_wind[n]
+            _spatial_wind(x[body.POS : body.POS + 3], fans, tunnels, wind)
+            if i == 0:
+                row[C_WIND : C_WIND + 3] = wind
+            landed, impact = body.rk4_step(x, throttle, wind, af, dt, landed, work)
+            impact_max = max(impact_max, impact)
+    return landed, impact_max
+
+
+_advance_vehicle = compiled(advance_vehicle)
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """What PX4 receives offboard: attitude (quaternion body FRD → NED), normalised
+    thrust in [0, 1], and optional body-rate feed-forward (rad/s)."""
+
+    attitude: Vec
+    thrust: float
+    body_rates: Vec | None = None
+
+    def __post_init__(self) -> None:
+        q = np.asarray(self.attitude, dtype=np.float64)
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1) > 1e-3:
+            raise ConfigError(f"setpoint attitude must be a finite unit quaternion, got {q}")
+        if not (math.isfinite(self.thrust) and 0.0 <= self.thrust <= 1.0):
+            raise ConfigError(f"setpoint thrust must be in [0, 1], got {self.thrust!r}")
+        if self.body_rates is not None and not np.all(np.isfinite(self.body_rates)):
+            raise ConfigError(f"setpoint body rates must be finite, got {self.body_rates}")
+
+    @classmethod
+    def from_euler(cls, roll: float, pitch: float, yaw: float, thrust: float) -> Setpoint:
+        return cls(quat_from_euler(roll, pitch, yaw), thrust)
+
+
+# Scheduled events.
+@dataclass(frozen=True)
+class AddWind:
+    source: WindSource
+
+
+@dataclass(frozen=True)
+class RemoveWind:
+    name: str
+
+
+@dataclass(frozen=True)
+class AttachPayload:
+    name: str
+    payload: Payload
+
+
+@dataclass(frozen=True)
+class ReleasePayload:
+    name: str
+
+
+@dataclass(frozen=True)
+class MotorFault:
+    """Motor ``motor`` (1–4, PX4 order) keeps ``efficiency`` of its thrust and moment."""
+
+    motor: int
+    efficiency: float
+
+    def __post_init__(self) -> None:
+        if self.motor not in (1, 2, 3, 4):
+            raise ConfigError(f"motor fault: motor must be 1..4, got {self.motor!r}")
+        if not (0.0 <= self.efficiency <= 1.0):
+            raise ConfigError(f"motor fault: efficiency must be in [0, 1], got {self.efficiency!r}")
+
+
+Event = AddWind | RemoveWind | AttachPayload | ReleasePayload | MotorFault
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """A simulated flight's fixed setup; ``events`` are ``(time_s, event)`` pairs."""
+
+    vehicle: Vehicle = field(default_factory=lambda: PRESETS["standard"])
+    physics_hz: float = 1000.0
+    inner: InnerLoopConfig = field(default_factory=InnerLoopConfig)
+    transport_delay: float = 0.0
+    """s between a setpoint leaving the controller and reaching the inner loop."""
+    wind: tuple[WindSource, ...] = ()
+    payloads: tuple[tuple[str, Payload], ...] = ()
+    events: tuple[tuple[float, Event], ...] = ()
+    initial_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """NED of the body origin; on the ground unless ``airborne``."""
+    initial_yaw: float = 0.0
+    airborne: bool = False
+    """Start in hover (rotors at hover speed) instead of landed."""
+    translation_locked: bool = False
+    """On a stand: translation fixed, attitude free (the wind-tunnel experiment)."""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        substeps = self.physics_hz / self.inner.rate_hz
+        if not (math.isfinite(self.physics_hz) and self.physics_hz >= 1000.0):
+            raise ConfigError(f"physics_hz must be >= 1000, got {self.physics_hz!r}")
+        if abs(substeps - round(substeps)) > 1e-9:
+            raise ConfigError(
+                f"physics_hz ({self.physics_hz:g}) must be a multiple of the inner loop rate "
+                f"({self.inner.rate_hz:g} Hz)"
+            )
+        if not (math.isfinite(self.transport_delay) and 0.0 <= self.transport_delay <= 1.0):
+            raise ConfigError(f"transport_delay must be in [0, 1] s, got {self.transport_delay!r}")
+        names = [n for n, _ in self.payloads]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"payload names must be unique, got {names}")
+        if sum(isinstance(p, SlungPayload) for _, p in self.payloads) > 1:
+            raise ConfigError("at most one slung payload at a time")
+        for t, _ in self.events:
+            if not (math.isfinite(t) and t >= 0.0):
+                raise ConfigError(f"event times must be finite and >= 0 s, got {t!r}")
+
+
+@dataclass(frozen=True)
+class SimulationLog:
+    """Time series of one flight, NED/FRD, SI.
+
+    Inner-loop rows (``t``): body-origin ``position``, ``velocity``, ``attitude``
+    (quaternion), body ``rates``, rotor speeds, motor throttles, wind at the vehicle,
+    load position, and the inner loop's Euler angles, references, applied torques
+    (N·m), ``f_hat_attitude`` and ``f_true_attitude`` (eq. 7's lumped disturbance,
+    rad/s², the truth over the step ending at that row), mixer saturation flags.
+    Outer-loop rows (``t_outer``): reference position, sent setpoint (roll, pitch, yaw,
+    thrust), ``f_hat_velocity`` and ``f_true_velocity`` (eq. 6's lumped disturbance,
+    m/s², the truth over the tick ending at that row, NaN on the first).
+    """
+
+    t: Vec
+    position: Vec
+    velocity: Vec
+    attitude: Vec
+    rates: Vec
+    rotor_speed: Vec
+    throttle: Vec
+    wind: Vec
+    load_position: Vec
+    euler: Vec
+    euler_ref: Vec
+    torque: Vec
+    f_hat_attitude: Vec
+    f_true_attitude: Vec
+    saturation: Vec
+    thrust_setpoint: Vec
+    landed: npt.NDArray[np.bool_]
+    t_outer: Vec
+    reference: Vec
+    setpoint: Vec
+    f_hat_velocity: Vec
+    f_true_velocity: Vec
+    max_impact_speed: float
+
+    @classmethod
+    def from_rows(cls, rows: Vec, outer: dict[str, Vec], impact: float) -> SimulationLog:
+        i = C_INNER
+        return cls(
+            t=rows[:, C_T],
+            position=rows[:, C_POS : C_POS + 3],
+            velocity=rows[:, C_VEL : C_VEL + 3],
+            attitude=rows[:, C_QUAT : C_QUAT + 4],
+            rates=rows[:, C_RATE : C_RATE + 3],
+            rotor_speed=rows[:, C_ROTOR : C_ROTOR + 4],
+            throttle=rows[:, C_THROTTLE : C_THROTTLE + 4],
+            wind=rows[:, C_WIND : C_WIND + 3],
+            load_position=rows[:, C_LOAD : C_LOAD + 3],
+            euler=rows[:, i + inner.R_EULER : i + inner.R_EULER + 3],
+            euler_ref=rows[:, i + inner.R_EULER_REF : i + inner.R_EULER_REF + 3],
+            torque=rows[:, i + inner.R_TORQUE : i + inner.R_TORQUE + 3],
+            f_hat_attitude=rows[:, i + inner.R_F_HAT : i + inner.R_F_HAT + 3],
+            f_true_attitude=rows[:, i + inner.R_F_TRUE : i + inner.R_F_TRUE + 3],
+            saturation=rows[:, i + inner.R_FLAGS],
+            thrust_setpoint=rows[:, C_THRUST_SP],
+            landed=rows[:, C_LANDED] > 0.5,
+            t_outer=outer["t"],
+            reference=outer["reference"],
+            setpoint=outer["setpoint"],
+            f_hat_velocity=outer["f_hat"],
+            f_true_velocity=outer["f_true"],
+            max_impact_speed=impact,
+        )
+
+
+def _known_accel(model: KnownModel, sp: Setpoint) -> Vec:
+    """``f_k + b u`` of eq. (6) for the virtual control a setpoint encodes (eq. 3)."""
+    w, x, y, z = sp.attitude
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    ux, uy = body_z_horizontal(roll, pitch, yaw)
+    vertical = sp.thrust * model.max_thrust * math.cos(roll) * math.cos(pitch)
+    b = model.input_gain
+    result: Vec = model.known_accel + b * np.array([ux, uy, vertical])
+    return result
+
+
+class Simulation:
+    """A vehicle on a simulated clock. Drive it with :meth:`advance` (a setpoint for a
+    while) or :meth:`fly` (an outer-loop controller on a trajectory)."""
+
+    def __init__(self, config: SimulationConfig | None = None) -> None:
+        self.config = config or SimulationConfig()
+        cfg = self.config
+        self.vehicle = cfg.vehicle
+        self.model = cfg.vehicle.known_model()
+        self.dt_inner = 1.0 / cfg.inner.rate_hz
+        self.substeps = round(cfg.physics_hz / cfg.inner.rate_hz)
+        self.gains = inner_gains(cfg.inner, cfg.vehicle)
+        self.inner_state = np.zeros(inner.STATE_SIZE)
+        self.time = 0.0
+        self.step_index = 0
+        self.landed = not cfg.airborne
+        self.max_impact = 0.0
+        self.efficiency = np.ones(4)
+        self.payloads: dict[str, Payload] = dict(cfg.payloads)
+        self.wind: list[WindSource] = []
+        for source in cfg.wind:
+            self._add_wind(source)
+        self.events = sorted(cfg.events, key=lambda e: e[0])
+        self._work = np.zeros((5, body.STATE_SIZE))
+        self.x = np.zeros(body.STATE_SIZE)
+        self.airframe = self._build_airframe()
+        self._place(np.asarray(cfg.initial_position, dtype=np.float64), cfg.initial_yaw)
+        hover = self.vehicle.hover_throttle
+        if cfg.airborne:
+            self.x[body.ROTOR : body.ROTOR + 4] = self.vehicle.max_rotor_speed * math.sqrt(hover)
+        self._pending: list[tuple[float, Setpoint]] = []
+        self.setpoint = Setpoint(quat_from_euler(0.0, 0.0, cfg.initial_yaw), 0.0)
+        self._rows: list[Vec] = []
+
+    # -- setup -------------------------------------------------------------------------
+    def _add_wind(self, source: WindSource) -> None:
+        source = copy.deepcopy(source)
+        if isinstance(source, Dryden):
+            source = replace(source, seed=source.seed + 7919 * self.config.seed)
+        if any(w.name == source.name for w in self.wind):
+            raise ConfigError(f"a wind source named {source.name!r} is already active")
+        self.wind.append(source)
+
+    def _build_airframe(self) -> Airframe:
+        rigid = tuple(p for p in self.payloads.values() if isinstance(p, RigidPayload))
+        slung = next((p for p in self.payloads.values() if isinstance(p, SlungPayload)), None)
+        return airframe(self.vehicle, rigid, slung, self.efficiency, self.config.translation_locked)
+
+    def _place(self, origin: Vec, yaw: float) -> None:
+        x = self.x
+        x[body.QUAT : body.QUAT + 4] = quat_from_euler(0.0, 0.0, yaw)
+        x[body.POS : body.POS + 3] = (
+            origin + body._rotation(x[body.QUAT : body.QUAT + 4]) @ self.airframe.cog
+        )
+        self._hang_load()
+
+    def _hang_load(self) -> None:
+        af = self.airframe
+        if af.load_mass > 0.0:
+            rot = body._rotation(self.x[body.QUAT : body.QUAT + 4])
+            anchor = self.x[body.POS : body.POS + 3] + rot @ (af.load_attach - af.cog)
+            self.x[body.LOAD_POS : body.LOAD_POS + 3] = anchor + np.array(
+                [0.0, 0.0, af.load_length]
+            )
+            self.x[body.LOAD_VEL : body.LOAD_VEL + 3] = self.origin_velocity()
+
+    def _rebuild(self) -> None:
+        """New mass properties: keep the body origin's pose and velocity."""
+        origin, velocity = self.origin_position(), self.origin_velocity()
+        had_load = self.airframe.load_mass > 0.0
+        self.airframe = self._build_airframe()
+        rot = body._rotation(self.x[body.QUAT : body.QUAT + 4])
+        w = self.x[body.RATE : body.RATE + 3]
+        cog = self.airframe.cog
+        self.x[body.POS : body.POS + 3] = origin + rot @ cog
+        self.x[body.VEL : body.VEL + 3] = velocity + rot @ np.cross(w, cog)
+        if self.airframe.load_mass > 0.0 and not had_load:
+            self._hang_load()
+
+    def _apply(self, event: Event) -> None:
+        if isinstance(event, AddWind):
+            self._add_wind(event.source)
+        elif isinstance(event, RemoveWind):
+            names = [w.name for w in self.wind]
+            if event.name not in names:
+                raise ConfigError(f"no active wind source {event.name!r} (active: {names})")
+            self.wind = [w for w in self.wind if w.name != event.name]
+        elif isinstance(event, AttachPayload):
+            if event.name in self.payloads:
+                raise ConfigError(f"payload {event.name!r} is already attached")
+            self.payloads[event.name] = event.payload
+            self._rebuild()
+        elif isinstance(event, ReleasePayload):
+            if event.name not in self.payloads:
+                raise ConfigError(f"no payload {event.name!r} attached")
+            del self.payloads[event.name]
+            self._rebuild()
+        else:
+            self.efficiency[event.motor - 1] = event.efficiency
+            self.airframe = self.airframe._replace(efficiency=self.efficiency.copy())
+
+    # -- state -------------------------------------------------------------------------
+    def origin_position(self) -> Vec:
+        return np.asarray(_origin_position(self.x, self.airframe))
+
+    def origin_velocity(self) -> Vec:
+        return np.asarray(_origin_velocity(self.x, self.airframe))
+
+    def state(self) -> VehicleState:
+        """True body-origin position and velocity (NED) and attitude."""
+        return VehicleState(
+            self.origin_position(), self.origin_velocity(), self.x[body.QUAT : body.QUAT + 4].copy()
+        )
+
+    # -- running -----------------------------------------------------------------------
+    def send(self, setpoint: Setpoint) -> None:
+        """Hand a setpoint to the vehicle; it arrives after the transport delay."""
+        self._pending.append((self.time + self.config.transport_delay, setpoint))
+
+    def _wind_arrays(self, n_physics: int) -> tuple[Vec, Vec, Vec]:
+        dt = self.dt_inner / self.substeps
+        times: Vec = self.time + dt * np.arange(n_physics, dtype=np.float64)
+        uniform = np.zeros((n_physics, 3))
+        fans, tunnels = [], []
+        for source in self.wind:
+            if isinstance(source, FanJet):
+                fans.append(source.row())
+            elif isinstance(source, WindTunnel):
+                tunnels.append(source.row())
+            else:
+                uniform += source.sample(times)
+        fan_rows = np.array(fans).reshape(-1, FAN_COLUMNS)
+        tunnel_rows = np.array(tunnels).reshape(-1, TUNNEL_COLUMNS)
+        return uniform, fan_rows, tunnel_rows
+
+    def _run_inner_steps(self, count: int) -> None:
+        uniform, fans, tunnels = self._wind_arrays(count * self.substeps)
+        rows = np.empty((count, LOG_COLUMNS))
+        sp = self.setpoint
+        rates = (
+            np.zeros(3) if sp.body_rates is None else np.asarray(sp.body_rates, dtype=np.float64)
+        )
+        self.landed, impact = _advance_vehicle(
+            self.gains, self.inner_state, self.x, self.airframe, fans, tunnels, uniform,
+            np.asarray(sp.attitude, dtype=np.float64), float(sp.thrust), rates,
+            self.time, self.dt_inner, self.substeps, self.landed, rows, self._work,
+        )  # fmt: skip
+        self.max_impact = max(self.max_impact, impact)
+        self._rows.append(rows)
+        self.step_index += count
+        self.time = self.step_index * self.dt_inner
+
+    def advance(self, duration: float) -> None:
+        """Run for ``duration`` s (rounded to inner steps), applying pending setpoints
+        and scheduled events at their inner step."""
+        end = self.step_index + round(duration / self.dt_inner)
+        while self.step_index < end:
+            while self.events and self._step_of(self.events[0][0]) <= self.step_index:
+                self._apply(self.events.pop(0)[1])
+            while self._pending and self._step_of(self._pending[0][0]) <= self.step_index:
+                self.setpoint = self._pending.pop(0)[1]
+            stop = end
+            if self.events:
+                stop = min(stop, max(self._step_of(self.events[0][0]), self.step_index + 1))
+            if self._pending:
+                stop = min(stop, max(self._step_of(self._pending[0][0]), self.step_index + 1))
+            self._run_inner_steps(stop - self.step_index)
+
+    def _step_of(self, t: float) -> int:
+        return math.ceil(t / self.dt_inner - 1e-9)
+
+    def log(self, outer: dict[str, Vec] | None = None) -> SimulationLog:
+        rows = np.concatenate(self._rows) if self._rows else np.empty((0, LOG_COLUMNS))
+        empty = {
+            "t": np.empty(0),
+            "reference": np.empty((0, 3)),
+            "setpoint": np.empty((0, 4)),
+            "f_hat": np.empty((0, 3)),
+            "f_true": np.empty((0, 3)),
+        }
+        return SimulationLog.from_rows(rows, outer or empty, self.max_impact)
+
+    def hold(self, duration: float, setpoint: Setpoint) -> SimulationLog:
+        """Fly ``setpoint`` for ``duration`` s; the log of the whole run so far."""
+        self.send(setpoint)
+        self.advance(duration)
+        return self.log()
+
+    def fly(
+        self,
+        controller: OuterLoopController,
+        reference_at: Callable[[float], Reference],
+        duration: float,
+        rate_hz: float | None = None,
+        controller_name: str | None = None,
+    ) -> SimulationLog:
+        """Close an outer loop on the true body-origin state at ``rate_hz`` (default the
+        controller's registered rate) along ``reference_at(t)`` for ``duration`` s."""
+        if rate_hz is None:
+            rate_hz = controller_spec(controller_name).rate_hz if controller_name else 100.0
+        ticks_per = self.config.inner.rate_hz / rate_hz
+        if abs(ticks_per - round(ticks_per)) > 1e-9:
+            raise ConfigError(
+                f"the outer loop rate ({rate_hz:g} Hz) must divide the inner loop rate "
+                f"({self.config.inner.rate_hz:g} Hz)"
+            )
+        dt = 1.0 / rate_hz
+        ticks = round(duration * rate_hz)
+        out = {
+            "t": np.empty(ticks),
+            "reference": np.empty((ticks, 3)),
+            "setpoint": np.empty((ticks, 4)),
+            "f_hat": np.empty((ticks, 3)),
+            "f_true": np.full((ticks, 3), np.nan),
+        }
+        controller.reset(self.state(), reference_at(self.time))
+        previous: tuple[Vec, Vec] | None = None
+        for k in range(ticks):
+            state = self.state()
+            reference = reference_at(self.time)
+            output = controller.step(dt, state, reference)
+            sp = output.setpoint
+            setpoint = Setpoint.from_euler(sp.roll, sp.pitch, sp.yaw, sp.thrust)
+            if previous is not None:
+                velocity, known = previous
+                out["f_true"][k] = (state.velocity - velocity) / dt - known
+            previous = (state.velocity, _known_accel(self.model, setpoint))
+            out["t"][k] = self.time
+            out["reference"][k] = reference.position
+            out["setpoint"][k] = (sp.roll, sp.pitch, sp.yaw, sp.thrust)
+            out["f_hat"][k] = output.internals.f_hat
+            self.send(setpoint)
+            self.advance(dt)
+        return self.log(out)
+
+
+def hover_setpoint(vehicle: Vehicle, yaw: float = 0.0) -> Setpoint:
+    """Level attitude at the bare vehicle's hover thrust ``m g / T_max``."""
+    return Setpoint(quat_from_euler(0.0, 0.0, yaw), vehicle.mass * G / vehicle.max_thrust)
