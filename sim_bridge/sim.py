@@ -58,7 +58,8 @@ C_T, C_POS, C_VEL, C_QUAT, C_RATE, C_ROTOR, C_THROTTLE, C_WIND, C_LOAD = (
     25,
 )
 C_INNER, C_THRUST_SP, C_LANDED = 28, 28 + inner.ROW_SIZE, 29 + inner.ROW_SIZE
-LOG_COLUMNS = 30 + inner.ROW_SIZE
+C_TENSION = 30 + inner.ROW_SIZE
+LOG_COLUMNS = 31 + inner.ROW_SIZE
 
 
 def advance_vehicle(
@@ -107,7 +108,9 @@ def advance_vehicle(
             _spatial_wind(x[body.POS : body.POS + 3], fans, tunnels, wind)
             if i == 0:
                 row[C_WIND : C_WIND + 3] = wind
-            landed, impact = body.rk4_step(x, throttle, wind, af, dt, landed, work)
+            landed, impact, tension = body.rk4_step(x, throttle, wind, af, dt, landed, work)
+            if i == 0:
+                row[C_TENSION] = tension
             impact_max = max(impact_max, impact)
     return landed, impact_max
 
@@ -225,8 +228,8 @@ class SimulationLog:
 
     Inner-loop rows (``t``): body-origin ``position``, ``velocity``, ``attitude``
     (quaternion), body ``rates``, rotor speeds, motor throttles, wind at the vehicle,
-    load position, and the inner loop's Euler angles, references, applied torques
-    (N·m), ``f_hat_attitude`` and ``f_true_attitude`` (eq. 7's lumped disturbance,
+    load position and cable tension (N), and the inner loop's Euler angles, references,
+    applied torques (N·m), ``f_hat_attitude`` and ``f_true_attitude`` (eq. 7's lumped disturbance,
     rad/s², the truth over the step ending at that row), mixer saturation flags.
     Outer-loop rows (``t_outer``): reference position, sent setpoint (roll, pitch, yaw,
     thrust), ``f_hat_velocity`` and ``f_true_velocity`` (eq. 6's lumped disturbance,
@@ -242,6 +245,7 @@ class SimulationLog:
     throttle: Vec
     wind: Vec
     load_position: Vec
+    cable_tension: Vec
     euler: Vec
     euler_ref: Vec
     torque: Vec
@@ -270,6 +274,7 @@ class SimulationLog:
             throttle=rows[:, C_THROTTLE : C_THROTTLE + 4],
             wind=rows[:, C_WIND : C_WIND + 3],
             load_position=rows[:, C_LOAD : C_LOAD + 3],
+            cable_tension=rows[:, C_TENSION],
             euler=rows[:, i + inner.R_EULER : i + inner.R_EULER + 3],
             euler_ref=rows[:, i + inner.R_EULER_REF : i + inner.R_EULER_REF + 3],
             torque=rows[:, i + inner.R_TORQUE : i + inner.R_TORQUE + 3],
@@ -413,6 +418,19 @@ class Simulation:
         return VehicleState(
             self.origin_position(), self.origin_velocity(), self.x[body.QUAT : body.QUAT + 4].copy()
         )
+
+    def set_load(self, position: Vec, velocity: Vec | None = None) -> None:
+        """Place the slung load (NED, m) — e.g. to start a swing; it must be within the
+        cable's reach of the attach point."""
+        af = self.airframe
+        if af.load_mass <= 0.0:
+            raise ConfigError("no slung payload is attached")
+        rot = body._rotation(self.x[body.QUAT : body.QUAT + 4])
+        anchor = self.x[body.POS : body.POS + 3] + rot @ (af.load_attach - af.cog)
+        if np.linalg.norm(np.asarray(position) - anchor) > af.load_length * (1 + 1e-9):
+            raise ConfigError(f"load position is beyond the {af.load_length} m cable")
+        self.x[body.LOAD_POS : body.LOAD_POS + 3] = position
+        self.x[body.LOAD_VEL : body.LOAD_VEL + 3] = 0.0 if velocity is None else velocity
 
     # -- running -----------------------------------------------------------------------
     def send(self, setpoint: Setpoint) -> None:

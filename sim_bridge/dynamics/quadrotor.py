@@ -92,9 +92,10 @@ def _cross(a: Vec, b: Vec) -> Vec:
 _cross_c = compiled(_cross)
 
 
-def derivative(x: Vec, throttle: Vec, wind: Vec, af: Airframe, rot: Vec, out: Vec) -> None:
+def derivative(x: Vec, throttle: Vec, wind: Vec, af: Airframe, rot: Vec, out: Vec) -> float:
     """Write ``ẋ`` into ``out`` for motor throttles in [0, 1] (thrust-linear), the wind
-    (world) and ``rot = R(q)``. Scalar arithmetic: this is the simulator's hot loop."""
+    (world) and ``rot = R(q)``; return the cable tension (N). Scalar arithmetic: this is
+    the simulator's hot loop."""
     vx, vy, vz = x[VEL] - wind[0], x[VEL + 1] - wind[1], x[VEL + 2] - wind[2]
     # air-relative velocity in body axes, v_b = Rᵀ v_a
     ax = rot[0, 0] * vx + rot[1, 0] * vy + rot[2, 0] * vz
@@ -170,6 +171,7 @@ def derivative(x: Vec, throttle: Vec, wind: Vec, af: Airframe, rot: Vec, out: Ve
             out[LOAD_VEL + k] = -(tension * n[k] + af.load_drag * load_v) / af.load_mass
         out[LOAD_VEL + 2] += G
     else:
+        tension = 0.0
         for k in range(6):
             out[LOAD_POS + k] = 0.0
     if af.translation_locked:
@@ -188,6 +190,7 @@ def derivative(x: Vec, throttle: Vec, wind: Vec, af: Airframe, rot: Vec, out: Ve
     out[RATE] = alx
     out[RATE + 1] = aly
     out[RATE + 2] = alz
+    return tension
 
 
 def _cable(x: Vec, af: Airframe, rot: Vec, accel: Vec, alpha: Vec) -> tuple[float, Vec, Vec]:
@@ -299,11 +302,11 @@ def _resolve_ground(x: Vec, af: Airframe, landed: bool) -> tuple[bool, float]:
 
 def step(
     x: Vec, throttle: Vec, wind: Vec, af: Airframe, dt: float, landed: bool, work: Vec
-) -> tuple[bool, float]:
+) -> tuple[bool, float, float]:
     """Advance ``x`` in place by one RK4 step of ``dt`` (``work``: a 5 × STATE_SIZE
-    scratch array); returns ``(landed, impact speed)``."""
+    scratch array); returns ``(landed, impact speed, cable tension at the step's start)``."""
     k1, k2, k3, k4, stage = work[0], work[1], work[2], work[3], work[4]
-    _derivative(x, throttle, wind, af, _rotation(x[QUAT : QUAT + 4]), k1)
+    tension = _derivative(x, throttle, wind, af, _rotation(x[QUAT : QUAT + 4]), k1)
     for i in range(STATE_SIZE):
         stage[i] = x[i] + 0.5 * dt * k1[i]
     _derivative(stage, throttle, wind, af, _rotation(stage[QUAT : QUAT + 4]), k2)
@@ -320,7 +323,8 @@ def step(
         x[QUAT + i] /= norm
     if af.load_mass > 0.0:
         _project_cable_c(x, af)
-    return _resolve_ground_c(x, af, landed)
+    landed, impact = _resolve_ground_c(x, af, landed)
+    return landed, impact, tension
 
 
 _resolve_ground_c = compiled(_resolve_ground)

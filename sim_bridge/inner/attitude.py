@@ -76,6 +76,9 @@ class InnerLoopConfig:
     mcpcc: AttitudeMCPCCConfig = field(default_factory=AttitudeMCPCCConfig)
     px4: PX4AttitudeGains = field(default_factory=PX4AttitudeGains)
     power: str | tuple[float, float, float, float] = "paper"
+    compensate: bool = True
+    """MCPCC only: subtract ``f̂`` in eq. (40). ``False`` keeps the observer running
+    (and logged) but flies the bare error feedback, to show what ``f̂`` buys."""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -104,7 +107,7 @@ class InnerLoopConfig:
 # Layout of the gains vector and the state vector the kernel works on.
 G_K1, G_K2, G_H, G_OBS, G_B, G_POWER, G_TMAX = 0, 3, 6, 15, 24, 27, 31
 G_ATT_P, G_YAW_W, G_RATE_P, G_RATE_I, G_RATE_D, G_INT_LIM, G_MAX_RATE = 32, 35, 36, 39, 42, 45, 48
-G_D_CUTOFF, G_PX4_SCALE, G_KIND, GAINS_SIZE = 51, 52, 55, 56
+G_D_CUTOFF, G_PX4_SCALE, G_KIND, G_COMPENSATE, GAINS_SIZE = 51, 52, 55, 56, 57
 S_ANGLES, S_HOD, S_OBS, S_INT, S_DACC, S_PREV_RATE, S_PREV_EULER_RATE = 0, 3, 12, 21, 24, 27, 30
 S_PREV_ACCEL, S_READY, STATE_SIZE = 33, 36, 40
 # One row of inner-loop internals per step.
@@ -116,6 +119,7 @@ def inner_gains(config: InnerLoopConfig, vehicle: Vehicle) -> Vec:
     dt = 1.0 / config.rate_hz
     g = np.zeros(GAINS_SIZE)
     g[G_KIND] = KINDS[config.kind]
+    g[G_COMPENSATE] = 1.0 if config.compensate else 0.0
     if config.kind != "px4":
         # The library's controller validates the poles against this rate; take its gains.
         mcpcc = replace(config.mcpcc, observer=config.kind)
@@ -290,7 +294,13 @@ def inner_step(
             else:
                 f_hat = _ieso_estimate(s[o + 3], s[o + 6], g[G_OBS + 3 + j], g[G_OBS + 6 + j])
             channels[1 + j] = _law(
-                g[G_K1 + j], g[G_K2 + j], value - a, rate - euler_rate[j], accel, f_hat, g[G_B + j]
+                g[G_K1 + j],
+                g[G_K2 + j],
+                value - a,
+                rate - euler_rate[j],
+                accel,
+                f_hat * g[G_COMPENSATE],
+                g[G_B + j],
             )
             row[R_EULER_REF + j] = value
             row[R_F_HAT + j] = f_hat
