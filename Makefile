@@ -29,7 +29,7 @@ test: lint
 	$(BIN)/python -m pytest
 
 bench: install
-	$(BIN)/groundctl bench --step-cost
+	$(BIN)/groundctl bench --step-cost --realtime
 
 demo: install
 	$(BIN)/groundctl demo

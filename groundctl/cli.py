@@ -22,21 +22,40 @@ def _controller_list(text: str) -> list[str]:
     return names
 
 
-def _bench(args: argparse.Namespace) -> int:
-    from groundctl.bench.step_cost import format_table, measure_step_cost
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0.0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
 
-    if not args.step_cost:
-        print("groundctl bench: choose what to measure: --step-cost", file=sys.stderr)
+
+def _bench(args: argparse.Namespace) -> int:
+    if not (args.step_cost or args.realtime):
+        print("groundctl bench: choose what to measure: --step-cost, --realtime", file=sys.stderr)
         return 2
-    costs = []
-    for name in args.controllers:
-        costs.append(measure_step_cost(name, steps=args.steps))
-        print(f"  measured {name}", file=sys.stderr, flush=True)
-    print("Per-step cost of each outer-loop controller (closed loop, circle under wind)")
-    print(format_table(costs))
+    report: dict[str, list[dict[str, object]]] = {}
+    if args.step_cost:
+        from groundctl.bench.step_cost import format_table, measure_step_cost
+
+        costs = []
+        for name in args.controllers:
+            costs.append(measure_step_cost(name, steps=args.steps))
+            print(f"  measured {name}", file=sys.stderr, flush=True)
+        print("Per-step cost of each outer-loop controller (closed loop, circle under wind)")
+        print(format_table(costs))
+        report["step_cost"] = [dataclasses.asdict(c) for c in costs]
+    if args.realtime:
+        from groundctl.bench.realtime import format_realtime, measure_realtime
+
+        if args.step_cost:
+            print()
+        factors = measure_realtime(args.duration, args.repeats)
+        print(f"Simulated vehicle speed ({args.duration:g} s per case, median of {args.repeats})")
+        print(format_realtime(factors))
+        report["realtime"] = [dataclasses.asdict(f) for f in factors]
     if args.json:
         with open(args.json, "w", encoding="utf-8") as out:
-            json.dump([dataclasses.asdict(c) for c in costs], out, indent=2)
+            json.dump(report, out, indent=2)
     return 0
 
 
@@ -69,6 +88,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--step-cost",
         action="store_true",
         help="per-step cost (µs, median and p99) of each outer-loop controller",
+    )
+    bench.add_argument(
+        "--realtime",
+        action="store_true",
+        help="real-time factor of the simulated vehicle (hover and position hold)",
+    )
+    bench.add_argument(
+        "--duration",
+        type=_positive,
+        default=60.0,
+        help="simulated seconds per --realtime case (default: 60)",
+    )
+    bench.add_argument(
+        "--repeats", type=int, default=3, help="--realtime runs per case, median (default: 3)"
     )
     bench.add_argument(
         "--controllers",

@@ -22,7 +22,15 @@ from groundctl.control.outer import OuterLoopController
 from groundctl.control.registry import controller_spec
 from groundctl.control.rotations import quat_from_euler
 from groundctl.control.thrust import body_z_horizontal
-from groundctl.control.types import ConfigError, G, KnownModel, Reference, Vec, VehicleState
+from groundctl.control.types import (
+    AttitudeThrustSetpoint,
+    ConfigError,
+    G,
+    KnownModel,
+    Reference,
+    Vec,
+    VehicleState,
+)
 from sim_bridge.disturbances.payloads import RigidPayload, SlungPayload, airframe
 from sim_bridge.disturbances.wind import (
     FAN_COLUMNS,
@@ -129,7 +137,8 @@ class Setpoint:
 
     def __post_init__(self) -> None:
         q = np.asarray(self.attitude, dtype=np.float64)
-        if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1) > 1e-3:
+        norm = math.sqrt(float(q @ q)) if q.shape == (4,) else math.nan
+        if not (abs(norm - 1.0) <= 1e-3):  # also catches NaN and Inf
             raise ConfigError(f"setpoint attitude must be a finite unit quaternion, got {q}")
         if not (math.isfinite(self.thrust) and 0.0 <= self.thrust <= 1.0):
             raise ConfigError(f"setpoint thrust must be in [0, 1], got {self.thrust!r}")
@@ -292,14 +301,10 @@ class SimulationLog:
         )
 
 
-def _known_accel(model: KnownModel, sp: Setpoint) -> Vec:
+def _known_accel(model: KnownModel, sp: AttitudeThrustSetpoint) -> Vec:
     """``f_k + b u`` of eq. (6) for the virtual control a setpoint encodes (eq. 3)."""
-    w, x, y, z = sp.attitude
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    ux, uy = body_z_horizontal(roll, pitch, yaw)
-    vertical = sp.thrust * model.max_thrust * math.cos(roll) * math.cos(pitch)
+    ux, uy = body_z_horizontal(sp.roll, sp.pitch, sp.yaw)
+    vertical = sp.thrust * model.max_thrust * math.cos(sp.roll) * math.cos(sp.pitch)
     b = model.input_gain
     result: Vec = model.known_accel + b * np.array([ux, uy, vertical])
     return result
@@ -544,7 +549,7 @@ class Simulation:
             if previous is not None:
                 velocity, known = previous
                 out["f_true"][k] = (state.velocity - velocity) / dt - known
-            previous = (state.velocity, _known_accel(self.model, setpoint))
+            previous = (state.velocity, _known_accel(self.model, sp))
             out["t"][k] = self.time
             out["reference"][k] = reference.position
             out["setpoint"][k] = (sp.roll, sp.pitch, sp.yaw, sp.thrust)

@@ -14,9 +14,10 @@ import numpy.typing as npt
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.types import KnownModel, OuterLoopOutput, Reference, Vec
 from sim_bridge.dynamics.paper_plants import Disturbance, TranslationalPlant
+from sim_bridge.dynamics.vehicle import PRESETS
 
-STANDARD_VEHICLE = KnownModel(mass=2.125, max_thrust=2.125 * 9.80665 / 0.45)
-"""The paper's standard vehicle (Table 1), hovering at 45 % thrust."""
+STANDARD_VEHICLE: KnownModel = PRESETS["standard"].known_model()
+"""The paper's standard vehicle (Table 1) as the simulator builds it (hover at 54 %)."""
 
 STEADY_WIND = np.array([1.5, -1.0, -0.8])
 """A steady disturbance acceleration (m/s²): wind force on x/y and a lift change on z."""

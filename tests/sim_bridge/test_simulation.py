@@ -1,0 +1,116 @@
+"""The lockstep runner: determinism, transport delay, events, faults, the true
+disturbance it logs, and clear errors for bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from groundctl.control.registry import make_config, make_controller
+from groundctl.control.types import ConfigError, Reference
+from sim_bridge.disturbances.payloads import SlungPayload
+from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet
+from sim_bridge.dynamics.vehicle import PRESETS
+from sim_bridge.sim import (
+    MotorFault,
+    ReleasePayload,
+    RemoveWind,
+    Setpoint,
+    Simulation,
+    SimulationConfig,
+)
+
+STANDARD = PRESETS["standard"]
+STEADY_HOLD = {"k_v": [2.0, 2.0, 2.0], "observer_omega": [1.0, 1.0, 1.0]}
+HOME = np.array([0.0, 0.0, -1.5])
+
+
+def hold_position(config, duration, overrides=STEADY_HOLD):
+    sim = Simulation(config)
+    controller = make_controller(
+        "cfo-mcpcc", config.vehicle.known_model(), config=make_config("cfo-mcpcc", overrides)
+    )
+    return sim.fly(controller, lambda t: Reference(HOME.copy()), duration)
+
+
+def gusty(seed):
+    return SimulationConfig(
+        airborne=True,
+        initial_position=tuple(HOME),
+        wind=(Dryden(w20=10.0), FanJet.aimed_at(tuple(HOME), 1.0, (1.0, 0.0, 0.0), 3.6)),
+        payloads=(("load", SlungPayload(0.5, 0.15)),),
+        seed=seed,
+    )
+
+
+def test_runs_are_deterministic_for_a_seed():
+    a, b, c = (
+        hold_position(gusty(1), 3.0),
+        hold_position(gusty(1), 3.0),
+        hold_position(gusty(2), 3.0),
+    )
+    np.testing.assert_array_equal(a.position, b.position)
+    np.testing.assert_array_equal(a.f_hat_velocity, b.f_hat_velocity)
+    assert np.abs(a.wind - c.wind).max() > 0.05
+
+
+def test_setpoints_arrive_after_the_transport_delay():
+    sim = Simulation(
+        SimulationConfig(airborne=True, initial_position=(0.0, 0.0, -20.0), transport_delay=0.03)
+    )
+    sim.hold(0.5, Setpoint.from_euler(0.0, 0.0, 0.0, STANDARD.hover_throttle))
+    log = sim.hold(0.5, Setpoint.from_euler(0.2, 0.0, 0.0, STANDARD.hover_throttle))
+    moving = log.t[np.abs(log.euler[:, 0]) > 1e-9]
+    assert moving[0] == pytest.approx(0.53 + 0.002, abs=1e-9)  # one inner step to act
+
+
+def test_motor_efficiency_loss_is_rejected_by_the_loops():
+    config = SimulationConfig(
+        airborne=True, initial_position=tuple(HOME), events=((2.0, MotorFault(1, 0.7)),)
+    )
+    log = hold_position(config, 8.0)
+    error = np.linalg.norm(log.position - HOME, axis=1)
+    assert error[log.t < 2.0].max() < 1e-6
+    assert 0.005 < error.max() < 0.2
+    assert error[log.t > 7.0].max() < 0.01
+    # the loss shows up as a lumped roll/pitch disturbance that the inner CFO estimates
+    late = log.t > 6.0
+    assert np.abs(np.mean(log.f_hat_attitude[late, :2], axis=0)).max() > 1.0
+
+
+def test_outer_f_hat_converges_to_the_logged_true_disturbance():
+    config = SimulationConfig(
+        airborne=True, initial_position=tuple(HOME), wind=(ConstantWind((4.0, -2.0, 0.0)),)
+    )
+    log = hold_position(config, 15.0)
+    late = log.t_outer > 10.0
+    truth = np.mean(log.f_true_velocity[late], axis=0)
+    assert np.abs(truth[:2]).min() > 0.1  # the wind is a real disturbance
+    np.testing.assert_allclose(np.mean(log.f_hat_velocity[late], axis=0), truth, atol=0.01)
+    assert np.isnan(log.f_true_velocity[0]).all()
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: Setpoint.from_euler(0.0, 0.0, 0.0, math.nan), "thrust must be in"),
+        (lambda: Setpoint(np.array([1.0, 1.0, 0.0, 0.0]), 0.5), "unit quaternion"),
+        (lambda: Setpoint(np.array([math.nan, 0.0, 0.0, 0.0]), 0.5), "unit quaternion"),
+        (lambda: Setpoint.from_euler(0.0, 0.0, 0.0, 1.5), "thrust must be in"),
+        (lambda: MotorFault(5, 0.5), "motor must be 1..4"),
+        (lambda: SimulationConfig(transport_delay=-0.1), "transport_delay"),
+        (lambda: SimulationConfig(events=((math.inf, MotorFault(1, 0.5)),)), "event times"),
+    ],
+)
+def test_bad_input_is_a_clear_error(make, message):
+    with pytest.raises(ConfigError, match=message):
+        make()
+
+
+def test_events_on_absent_things_are_clear_errors():
+    sim = Simulation(SimulationConfig(events=((0.1, RemoveWind("fan")),)))
+    with pytest.raises(ConfigError, match="no active wind source 'fan'"):
+        sim.advance(0.2)
+    sim = Simulation(SimulationConfig(events=((0.1, ReleasePayload("box")),)))
+    with pytest.raises(ConfigError, match="no payload 'box' attached"):
+        sim.advance(0.2)
