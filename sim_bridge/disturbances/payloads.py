@@ -53,9 +53,6 @@ class SlungPayload:
         _finite3("slung payload attach point", self.attach)
 
 
-MOTOR_1_4_MIDPOINT = "motor-1-4-midpoint"
-
-
 def midpoint_of_motors_1_4(vehicle: Vehicle) -> Triple:
     """The paper's payload point: halfway between motors 1 (front-right) and 4
     (rear-right), i.e. on the right side at ``y = l/√2``."""

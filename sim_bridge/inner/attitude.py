@@ -10,7 +10,7 @@ sim runs the same equations as :class:`groundctl.control.attitude.AttitudeMCPCC`
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -20,6 +20,8 @@ from groundctl.control.jit import compiled
 from groundctl.control.laws import mcpcc_second_order
 from groundctl.control.observers import (
     CFO3,
+    IESO,
+    OnRate,
     cfo3_estimate,
     cfo3_update,
     ieso_estimate,
@@ -59,6 +61,19 @@ class PX4AttitudeGains:
     """MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX."""
     d_cutoff_hz: float = 30.0
     """IMU_DGYRO_CUTOFF: low-pass on the angular acceleration of the D term."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            values = value if isinstance(value, tuple) else (value,)
+            per_axis = isinstance(value, tuple)
+            if (per_axis and len(values) != 3) or not all(
+                math.isfinite(v) and v >= 0.0 for v in values
+            ):
+                raise ConfigError(
+                    f"PX4 inner loop {f.name} must be finite and >= 0"
+                    f"{' (roll, pitch, yaw)' if per_axis else ''}, got {value!r}"
+                )
 
 
 @dataclass(frozen=True)
@@ -129,11 +144,12 @@ def inner_gains(config: InnerLoopConfig, vehicle: Vehicle) -> Vec:
         hod = reference.hod
         g[G_H : G_H + 9] = np.concatenate([hod.h1, hod.h2, hod.h3])
         obs = reference.observer
-        gains = (
-            (obs.l1, obs.l2, obs.lam)
-            if isinstance(obs, CFO3)
-            else (obs.observer.le1, obs.observer.le2, obs.observer.le3)  # type: ignore[attr-defined]
-        )
+        if isinstance(obs, CFO3):
+            gains = (obs.l1, obs.l2, obs.lam)
+        else:
+            assert isinstance(obs, OnRate) and isinstance(obs.observer, IESO)
+            ieso = obs.observer
+            gains = (ieso.le1, ieso.le2, ieso.le3)
         g[G_OBS : G_OBS + 9] = np.concatenate([np.broadcast_to(v, 3) for v in gains])
     g[G_B : G_B + 3] = 1.0 / np.asarray(vehicle.inertia)
     g[G_POWER : G_POWER + 4] = config.power_coefficients(vehicle)
@@ -250,7 +266,9 @@ def inner_step(
     row: Vec,
 ) -> None:
     """One inner-loop step on the vehicle state ``x``: motor throttles into ``throttle``,
-    internals into ``row``. ``s`` is the loop's state; it restarts while landed."""
+    internals into ``row``. ``s`` is the loop's state; it restarts while landed.
+    ``rate_ff`` (body rates) feeds forward into the PX4 loop's rate setpoint; the MCPCC
+    loops take their rate reference from HOD3."""
     quat = x[6:10]
     phi, theta, psi = _euler(quat)
     p, q, r = x[10], x[11], x[12]

@@ -10,7 +10,7 @@ from groundctl.control.attitude import AttitudeMCPCC, AttitudeMCPCCConfig
 from groundctl.control.types import ConfigError, G
 from sim_bridge.disturbances.payloads import SlungPayload, midpoint_of_motors_1_4
 from sim_bridge.dynamics.vehicle import PRESETS, ROTOR_DIRECTIONS, ROTOR_SPIN
-from sim_bridge.inner.attitude import PAPER_HORIZONTAL_RATIO, InnerLoopConfig
+from sim_bridge.inner.attitude import PAPER_HORIZONTAL_RATIO, InnerLoopConfig, PX4AttitudeGains
 from sim_bridge.inner.mixer import (
     MIX_SIGNS,
     ROLL_PITCH_LIMITED,
@@ -243,3 +243,7 @@ def test_inner_loop_rate_must_keep_the_observer_euler_stable():
         SimulationConfig(physics_hz=1000.0, inner=InnerLoopConfig(rate_hz=300.0))
     with pytest.raises(ConfigError, match="inner loop must be one of"):
         InnerLoopConfig(kind="lqr")
+    with pytest.raises(ConfigError, match=r"rate_p must be finite and >= 0 \(roll, pitch, yaw\)"):
+        PX4AttitudeGains(rate_p=(0.15, -0.15, 0.2))
+    with pytest.raises(ConfigError, match="attitude_p must be finite"):
+        PX4AttitudeGains(attitude_p=(4.0, 4.0))
