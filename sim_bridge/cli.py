@@ -1,26 +1,255 @@
-"""``sim-bridge``: the simulated PX4 vehicle's command line."""
+"""``sim-bridge``: the simulated PX4 vehicle's command line (DESIGN 7)."""
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import time
 from collections.abc import Sequence
+from dataclasses import replace
+from types import FrameType
+
+from groundctl.control.types import ConfigError
+from sim_bridge.disturbances.payloads import RigidPayload, SlungPayload, midpoint_of_motors_1_4
+from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet, WindSource, WindTunnel
+from sim_bridge.dynamics.vehicle import PRESETS, Vehicle, load_vehicle
+from sim_bridge.inner.attitude import InnerLoopConfig
+from sim_bridge.sim import Payload, SimulationConfig
+
+SCENARIOS = {
+    "calm": "no wind, no payload",
+    "breeze": "2 m/s from the south with light Dryden turbulence",
+    "gusty": "moderate Dryden turbulence (30 kt at 20 ft)",
+    "fan": "the paper's industrial fan 1 m away on x, 4.5 m/s at the vehicle",
+    "tunnel": "wind-tunnel vehicle on a stand in a level-4 (6 m/s) section",
+    "slung-load": "0.5 kg hanging 0.15 m below the centre",
+    "side-payload": "0.2 kg on a 0.4 m wire at the midpoint of motors 1 and 4",
+}
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers, got {text!r}")
+    try:
+        a, b, c = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not numbers: {text!r}") from None
+    return a, b, c
+
+
+def _payload(text: str) -> tuple[str, Payload]:
+    kind, *rest = text.split(":")
+    try:
+        if kind == "slung" and len(rest) in (2, 3):
+            attach = _triple(rest[2]) if len(rest) == 3 else (0.0, 0.0, 0.0)
+            return "slung", SlungPayload(float(rest[0]), float(rest[1]), attach)
+        if kind == "rigid" and len(rest) == 2:
+            return "rigid", RigidPayload(float(rest[0]), _triple(rest[1]))
+    except (ValueError, ConfigError) as err:
+        raise argparse.ArgumentTypeError(f"payload {text!r}: {err}") from None
+    raise argparse.ArgumentTypeError(
+        f"payload {text!r}: use slung:MASS:LENGTH[:X,Y,Z] or rigid:MASS:X,Y,Z"
+    )
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        return name.strip(), float(value) if sep else float("nan")
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--param needs NAME=VALUE, got {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sim-bridge",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "A simulated PX4 quadrotor. It speaks MAVLink 2 the way PX4 SITL does, so\n"
+            "groundctl, MAVSDK, MAVProxy and QGroundControl can fly it; underneath it runs\n"
+            "the paper's inner loop (attitude CFO-MCPCC) on a 6-DOF model with motors,\n"
+            "wind and payloads.\n\n"
+            "Connect a client the way you would to PX4 SITL:\n"
+            "  MAVSDK      udpin://0.0.0.0:14540   (the API link)\n"
+            "  MAVProxy    mavproxy.py --master=udpin:127.0.0.1:14550\n"
+            "  QGC         listens on 14550 by default\n"
+        ),
+        epilog="scenarios:\n"
+        + "\n".join(f"  {name:<13} {text}" for name, text in SCENARIOS.items())
+        + "\n\nCtrl-C stops the vehicle cleanly.",
+    )
+    v = parser.add_argument_group("vehicle")
+    v.add_argument(
+        "--vehicle",
+        default="standard",
+        metavar="NAME|FILE",
+        help=f"airframe: {', '.join(PRESETS)} (paper Table 1), or a TOML file (default: standard)",
+    )
+    v.add_argument(
+        "--inner",
+        choices=("cfo", "ieso", "px4"),
+        default="cfo",
+        help="inner attitude loop: CFO-MCPCC, IESO-MCPCC or PX4's PID (default: cfo)",
+    )
+    v.add_argument("--inner-rate", type=float, default=500.0, metavar="HZ", help="default: 500")
+    links = parser.add_argument_group("links")
+    links.add_argument(
+        "--mavlink",
+        default="udpout:127.0.0.1:14540",
+        metavar="URL",
+        help="API link, PX4's onboard rates (default: udpout:127.0.0.1:14540)",
+    )
+    links.add_argument(
+        "--gcs",
+        default="udpout:127.0.0.1:14550",
+        metavar="URL|none",
+        help="ground-station link, PX4's GCS rates (default: udpout:127.0.0.1:14550)",
+    )
+    links.add_argument(
+        "--mocap",
+        default="none",
+        metavar="none|URL",
+        help="motion-capture emission (default: none; the NatNet emitter is not built yet)",
+    )
+    world = parser.add_argument_group("world")
+    world.add_argument("--scenario", choices=sorted(SCENARIOS), default="calm")
+    world.add_argument("--wind", type=_triple, metavar="VN,VE,VD", help="constant wind, m/s (NED)")
+    world.add_argument(
+        "--turbulence", type=float, metavar="W20", help="Dryden turbulence, wind at 20 ft in m/s"
+    )
+    world.add_argument(
+        "--fan", type=float, metavar="SPEED", help="the paper's fan, SPEED m/s at the start point"
+    )
+    world.add_argument(
+        "--payload",
+        type=_payload,
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="slung:MASS:LENGTH[:X,Y,Z] or rigid:MASS:X,Y,Z (kg, m; FRD from the centre)",
+    )
+    world.add_argument(
+        "--start", type=_triple, default=(0.0, 0.0, 0.0), metavar="N,E,D", help="on the ground"
+    )
+    run = parser.add_argument_group("running")
+    run.add_argument("--speed", type=float, default=1.0, help="× real time (default: 1)")
+    run.add_argument("--seed", type=int, default=0, help="noise and turbulence seed (default: 0)")
+    run.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="initial parameter value, e.g. COM_OF_LOSS_T=0.5 (repeatable)",
+    )
+    run.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
+    run.add_argument("--quiet", action="store_true", help="no status line")
+    return parser
+
+
+def _simulation(args: argparse.Namespace) -> SimulationConfig:
+    vehicle: Vehicle = load_vehicle(args.vehicle)
+    wind: list[WindSource] = []
+    payloads: list[tuple[str, Payload]] = []
+    locked = False
+    start = args.start
+    scenario = args.scenario
+    if scenario == "breeze":
+        wind += [ConstantWind((2.0, 0.0, 0.0)), Dryden(w20=5.0)]
+    elif scenario == "gusty":
+        wind.append(Dryden(w20=30 * 0.514444))
+    elif scenario == "fan":
+        target = (start[0], start[1], -0.9)
+        wind.append(FanJet.aimed_at(target, 1.0, (1.0, 0.0, 0.0), 4.5))
+    elif scenario == "tunnel":
+        vehicle = PRESETS["wind-tunnel"] if args.vehicle == "standard" else vehicle
+        wind.append(WindTunnel.at_level(4))
+        locked = True
+        start = (start[0], start[1], -1.0)
+    elif scenario == "slung-load":
+        payloads.append(("slung", SlungPayload(0.5, 0.15)))
+    elif scenario == "side-payload":
+        payloads.append(("slung", SlungPayload(0.2, 0.4, midpoint_of_motors_1_4(vehicle))))
+    if args.wind:
+        wind.append(ConstantWind(args.wind, name="wind"))
+    if args.turbulence:
+        wind.append(Dryden(w20=args.turbulence, name="turbulence"))
+    if args.fan:
+        target = (start[0], start[1], -0.9)
+        wind.append(
+            replace(FanJet.aimed_at(target, 1.0, (1.0, 0.0, 0.0), args.fan), name="fan-cli")
+        )
+    for i, (kind, payload) in enumerate(args.payload):
+        payloads.append((f"{kind}-{i}", payload))
+    return SimulationConfig(
+        vehicle=vehicle,
+        inner=InnerLoopConfig(kind=args.inner, rate_hz=args.inner_rate),
+        wind=tuple(wind),
+        payloads=tuple(payloads),
+        initial_position=start,
+        translation_locked=locked,
+        airborne=locked,
+        seed=args.seed,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sim-bridge`` console script."""
-    parser = argparse.ArgumentParser(
-        prog="sim-bridge",
-        description="A simulated PX4 quadrotor speaking MAVLink, with mocap emission. "
-        "Its dynamics (issue 3) and MAVLink endpoint (issue 4) are not built yet: "
-        "this release ships the control library and the paper's design models only.",
-    )
-    parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
+    if args.mocap != "none":
+        print(
+            f"sim-bridge: --mocap {args.mocap}: mocap emission is not built yet; use --mocap none",
+            file=sys.stderr,
+        )
+        return 2
+    from sim_bridge.mavlink.vehicle import PX4Vehicle, VehicleOptions
+
+    try:
+        options = VehicleOptions(
+            simulation=_simulation(args),
+            api_url=args.mavlink,
+            gcs_url=None if args.gcs == "none" else args.gcs,
+            speed=args.speed,
+            params=dict(args.param),
+            seed=args.seed,
+        )
+        vehicle = PX4Vehicle(options)
+    except ConfigError as err:
+        print(f"sim-bridge: {err}", file=sys.stderr)
+        return 2
+    stopping = False
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        nonlocal stopping
+        stopping = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    sim = options.simulation
     print(
-        "sim-bridge: the MAVLink vehicle is not available in this release (see README, 'Status')",
+        f"sim-bridge: {sim.vehicle.name} vehicle, {args.inner} inner loop at "
+        f"{sim.inner.rate_hz:g} Hz, scenario {args.scenario}; API {args.mavlink}, "
+        f"GCS {args.gcs}; {args.speed:g}× real time",
+        file=sys.stderr,
+        flush=True,
+    )
+    status = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    try:
+        vehicle.run(
+            lambda: stopping or (deadline is not None and time.monotonic() >= deadline), status
+        )
+    finally:
+        vehicle.close()
+    api = vehicle.links[0].stats
+    print(
+        f"sim-bridge: stopped at t = {vehicle.time:.1f} s; API link: {api.received} in, "
+        f"{api.sent} out, {api.malformed} malformed, {api.rejected} rejected",
         file=sys.stderr,
     )
-    return 2
+    return 0
 
 
 if __name__ == "__main__":

@@ -85,12 +85,14 @@ def advance_vehicle(
     dt_inner: float,
     substeps: int,
     landed: bool,
+    armed: bool,
     log: Vec,
     work: Vec,
 ) -> tuple[bool, float]:
     """Run ``log.shape[0]`` inner steps of ``substeps`` RK4 steps each from time ``t0``
-    under a fixed setpoint; ``uniform_wind`` has one row per physics step. Returns the
-    landed state and the largest touchdown speed (m/s) seen."""
+    under a fixed setpoint; ``uniform_wind`` has one row per physics step. Disarmed, the
+    motors get zero throttle and the inner loop waits reset. Returns the landed state
+    and the largest touchdown speed (m/s) seen."""
     dt = dt_inner / substeps
     throttle = np.zeros(4)
     wind = np.zeros(3)
@@ -100,6 +102,9 @@ def advance_vehicle(
         inner.inner_step_compiled(
             g, s, x, q_d, thrust, rate_ff, dt_inner, landed, throttle, row[C_INNER:]
         )
+        if not armed:
+            throttle[:] = 0.0
+            s[inner.S_READY] = 0.0
         row[C_T] = t0 + k * dt_inner
         row[C_POS : C_POS + 3] = _origin_position(x, af)
         row[C_VEL : C_VEL + 3] = _origin_velocity(x, af)
@@ -314,8 +319,13 @@ class Simulation:
     """A vehicle on a simulated clock. Drive it with :meth:`advance` (a setpoint for a
     while) or :meth:`fly` (an outer-loop controller on a trajectory)."""
 
-    def __init__(self, config: SimulationConfig | None = None) -> None:
+    def __init__(self, config: SimulationConfig | None = None, record: bool = True) -> None:
+        """``record=False`` keeps only the newest row (a long-running vehicle)."""
         self.config = config or SimulationConfig()
+        self.record = record
+        self.armed = True
+        """Motors enabled; a disarmed vehicle's motors get zero throttle."""
+        self.last_row = np.zeros(LOG_COLUMNS)
         cfg = self.config
         self.vehicle = cfg.vehicle
         self.model = cfg.vehicle.known_model()
@@ -468,10 +478,12 @@ class Simulation:
         self.landed, impact = _advance_vehicle(
             self.gains, self.inner_state, self.x, self.airframe, fans, tunnels, uniform,
             np.asarray(sp.attitude, dtype=np.float64), float(sp.thrust), rates,
-            self.time, self.dt_inner, self.substeps, self.landed, rows, self._work,
+            self.time, self.dt_inner, self.substeps, self.landed, self.armed, rows, self._work,
         )  # fmt: skip
         self.max_impact = max(self.max_impact, impact)
-        self._rows.append(rows)
+        self.last_row = rows[-1]
+        if self.record:
+            self._rows.append(rows)
         self.step_index += count
         self.time = self.step_index * self.dt_inner
 
