@@ -243,12 +243,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     finally:
         vehicle.close()
-    api = vehicle.links[0].stats
-    print(
-        f"sim-bridge: stopped at t = {vehicle.time:.1f} s; API link: {api.received} in, "
-        f"{api.sent} out, {api.malformed} malformed, {api.rejected} rejected",
-        file=sys.stderr,
+    summary = "; ".join(
+        f"{link.name}: {link.stats.received} in, {link.stats.sent} out, "
+        f"{link.stats.malformed} malformed, {link.stats.rejected} rejected"
+        for link in vehicle.links
     )
+    print(f"sim-bridge: stopped at t = {vehicle.time:.1f} s; {summary}", file=sys.stderr)
     return 0
 
 

@@ -160,30 +160,53 @@ class Link:
         self.conn = mavutil.mavlink_connection(
             url, source_system=1, source_component=1, dialect="common", autoreconnect=True
         )
-        self.conn.mav.robust_parsing = True
+        self.parser = mavlink.MAVLink(None, 1, 1)
+        self.parser.robust_parsing = True
         self.default_rates = dict(rates)
         self.rates = dict(rates)
         self.next_due = {name: 0.0 for name in rates}
         self.stats = LinkStats()
 
     def receive(self) -> list[Any]:
-        """Every message waiting now; bad frames are counted and dropped."""
-        out = []
+        """Every message waiting now. Each UDP datagram is parsed on its own, so a
+        truncated or corrupt frame costs only its datagram; bad frames are counted."""
+        out: list[Any] = []
+        sock = getattr(self.conn, "port", None)
         for _ in range(1000):
             try:
-                msg = self.conn.recv_msg()
-            except Exception:
-                self.stats.malformed += 1
-                continue
-            if msg is None:
+                data, address = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
                 break
+            except OSError:  # e.g. ICMP port unreachable reported on a later call
+                break
+            if getattr(self.conn, "udp_server", False):
+                self.conn.clients.add(address)
+                self.conn.clients_last_alive[address] = time.time()
+            out.extend(self._parse(data))
+        return out
+
+    def _parse(self, datagram: bytes) -> list[Any]:
+        parser = self.parser
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        parser.have_prefix_error = False
+        try:
+            messages = parser.parse_buffer(datagram) or []
+        except Exception:
+            self.stats.malformed += 1
+            return []
+        good = []
+        for msg in messages:
             if msg.get_type() == "BAD_DATA":
                 self.stats.malformed += 1
-                continue
-            self.stats.received += 1
-            self.stats.window_received += 1
-            out.append(msg)
-        return out
+            else:
+                good.append(msg)
+        if len(parser.buf) - parser.buf_index > 0:
+            self.stats.malformed += 1  # a frame cut short at the end of the datagram
+        self.stats.received += len(good)
+        self.stats.window_received += len(good)
+        return good
 
     def send(self, msg: Any) -> None:
         try:
@@ -264,6 +287,7 @@ class PX4Vehicle:
         self.rejected_reasons: dict[str, int] = {}
         self.said_odometry_rejection = False
         self.odometry_mocap_ignored = 0
+        self._after_ack: list[Any] = []
 
     # -- parameters ------------------------------------------------------------------------
     def _apply_inner_params_from_config(self) -> None:
@@ -563,8 +587,11 @@ class PX4Vehicle:
         else:
             params += [msg.param5, msg.param6, msg.param7]
         handler = self._COMMANDS.get(command)
+        self._after_ack: list[Any] = []
         result = UNSUPPORTED if handler is None else handler(self, link, params)
         self._ack(link, msg, result)
+        for reply in self._after_ack:  # the requested message follows its ACK, as PX4 does
+            link.send(reply)
         self._flush_messages()
 
     def _cmd_set_mode(self, link: Link, p: list[float]) -> int:
@@ -642,15 +669,15 @@ class PX4Vehicle:
     def _cmd_request_message(self, link: Link, p: list[float]) -> int:
         name = self._message_name(p[0])
         if name == "AUTOPILOT_VERSION":
-            self._autopilot_version(link)
+            self._after_ack.append(self._autopilot_version(link))
             return ACCEPTED
         if name is None or name not in self._BUILDERS:
             return UNSUPPORTED
-        link.send(self._BUILDERS[name](self, link))
+        self._after_ack.append(self._BUILDERS[name](self, link))
         return ACCEPTED
 
     def _cmd_capabilities(self, link: Link, p: list[float]) -> int:
-        self._autopilot_version(link)
+        self._after_ack.append(self._autopilot_version(link))
         return ACCEPTED
 
     @staticmethod
@@ -999,26 +1026,27 @@ class PX4Vehicle:
     def _b_system_time(self, link: Link) -> Any:
         return link.conn.mav.system_time_encode(int(time.time() * 1e6), self._boot_ms())
 
-    def _autopilot_version(self, link: Link) -> None:
-        link.send(
-            link.conn.mav.autopilot_version_encode(
-                CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                0x26AC, 0x0011, 0x5EED0001,
-            )
+    def _autopilot_version(self, link: Link) -> Any:
+        return link.conn.mav.autopilot_version_encode(
+            CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+            0x26AC, 0x0011, 0x5EED0001,
         )  # fmt: skip
 
     # -- running -----------------------------------------------------------------------
     def status_line(self) -> str:
+        """One line a second: mode, armed, position, and each link's traffic."""
         c = self.commander
         p = self.sim.origin_position()
-        api = self.links[0].stats
         line = (
             f"t {self.sim.time:7.1f}s  {c.mode.name:<12} {'ARMED' if c.armed else 'disarmed':<8} "
-            f"N {p[0]:+6.2f} E {p[1]:+6.2f} D {p[2]:+6.2f}  api in {api.window_received}/s "
-            f"out {api.window_sent}/s bad {api.malformed}"
+            f"N {p[0]:+6.2f} E {p[1]:+6.2f} D {p[2]:+6.2f}"
         )
         for link in self.links:
-            link.stats.window_received = link.stats.window_sent = 0
+            st = link.stats
+            line += (
+                f"  {link.name} in {st.window_received}/s out {st.window_sent}/s bad {st.malformed}"
+            )
+            st.window_received = st.window_sent = 0
         return line
 
     def run(self, stop: Callable[[], bool], status: Callable[[str], None] | None = None) -> None:

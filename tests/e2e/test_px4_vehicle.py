@@ -1,0 +1,270 @@
+"""sim-bridge as PX4 on the wire: MAVSDK and pymavlink over real UDP on 127.0.0.1."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+import pytest
+
+from tests.e2e.conftest import command, first, mavsdk_system, recv, run
+
+pytestmark = pytest.mark.timeout(600)
+
+HOVER = 0.542  # the standard vehicle: m g / T_max
+MAV_CMD_DO_SET_MODE, MAV_CMD_ARM = 176, 400
+MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE = 511, 512
+ACCEPTED, TEMPORARILY_REJECTED, UNSUPPORTED = 0, 1, 3
+OFFBOARD_CUSTOM_MODE, HOLD_CUSTOM_MODE = 6 << 16, (3 << 24) | (4 << 16)
+
+
+def attitude_q(roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0) -> list[float]:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+
+
+def test_discovery_telemetry_and_stream_rates(start_bridge):
+    bridge = start_bridge("--quiet")
+
+    async def flight() -> None:
+        from mavsdk.asyncio import Autopilot, Vehicle
+        from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
+
+        async with mavsdk_system(bridge.api_port) as system:
+            assert await system.autopilot_type() == Autopilot.PX4
+            assert await system.vehicle_type() == Vehicle.MULTICOPTER
+            telemetry = TelemetryAsync(system)
+            health = await first(telemetry.subscribe_health(), lambda h: h.is_armable, 30)
+            assert health.is_local_position_ok and health.is_home_position_ok
+            assert await first(telemetry.subscribe_armed(), lambda a: True, 10) is False
+            mode = await first(telemetry.subscribe_flight_mode(), lambda m: True, 10)
+            assert mode == FlightMode.HOLD
+            landed = await first(telemetry.subscribe_landed_state(), lambda s: True, 10)
+            assert landed == LandedState.ON_GROUND
+            pv = await first(telemetry.subscribe_position_velocity_ned(), lambda p: True, 10)
+            assert abs(pv.position.down_m) < 0.1
+            euler = await first(telemetry.subscribe_attitude_euler(), lambda e: True, 10)
+            assert abs(euler.roll_deg) < 1.0
+
+    run(flight())
+
+    gcs = bridge.gcs()
+    counts: dict[str, int] = {}
+    begin = time.monotonic()
+    while time.monotonic() - begin < 4.0:
+        msg = gcs.recv_match(blocking=True, timeout=0.2)
+        if msg is not None:
+            counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+    elapsed = time.monotonic() - begin
+    expected = {"ATTITUDE": 50, "LOCAL_POSITION_NED": 50, "SYS_STATUS": 1, "HEARTBEAT": 1}
+    for name, hz in expected.items():
+        assert counts.get(name, 0) / elapsed == pytest.approx(hz, rel=0.35), (name, counts)
+    ack = command(gcs, MAV_CMD_SET_MESSAGE_INTERVAL, 30, 1e6 / 5)  # ATTITUDE at 5 Hz
+    assert ack is not None and ack.result == ACCEPTED
+    assert command(gcs, MAV_CMD_SET_MESSAGE_INTERVAL, 99999, 1e5).result == UNSUPPORTED
+    recv(gcs, "ATTITUDE", 1.0, lambda m: False)  # let the old rate drain
+    n, begin = 0, time.monotonic()
+    while time.monotonic() - begin < 3.0:
+        if gcs.recv_match(type="ATTITUDE", blocking=True, timeout=0.2) is not None:
+            n += 1
+    assert n / (time.monotonic() - begin) == pytest.approx(5, rel=0.35)
+    ack = command(gcs, MAV_CMD_REQUEST_MESSAGE, 148)  # AUTOPILOT_VERSION
+    assert ack.result == ACCEPTED
+    version = recv(gcs, "AUTOPILOT_VERSION", 5.0)
+    assert version is not None and version.capabilities & 0x2000  # MAVLINK2
+    assert command(gcs, 31337).result == UNSUPPORTED  # unknown commands are answered
+
+
+def test_offboard_like_px4(start_bridge):
+    bridge = start_bridge("--quiet")
+    gcs = bridge.gcs()
+    # Without a setpoint stream the vehicle refuses OFFBOARD, and says why.
+    ack = command(gcs, MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    assert ack is not None and ack.result == TEMPORARILY_REJECTED
+    assert recv(gcs, "STATUSTEXT", 5.0, lambda m: "Offboard" in m.text) is not None
+
+    async def flight() -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync, OffboardError
+        from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+        async with mavsdk_system(bridge.api_port) as system:
+            telemetry, action, offboard = (
+                TelemetryAsync(system),
+                ActionAsync(system),
+                OffboardAsync(system),
+            )
+            await first(telemetry.subscribe_health(), lambda h: h.is_armable, 30)
+            await action.arm()
+            with pytest.raises(OffboardError):
+                await offboard.start()  # MAVSDK itself refuses without a setpoint
+            await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.65))
+            asked = time.monotonic()
+            await offboard.start()
+            await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 5)
+            assert time.monotonic() - asked < 1.5  # 1 s plus MAVSDK's own round trip
+            climbing = await first(
+                telemetry.subscribe_position_velocity_ned(), lambda p: p.position.down_m < -1.0, 10
+            )
+            start = climbing.position
+            await offboard.set_attitude(Attitude(0.0, -8.0, 0.0, 0.56))  # nose down: north
+            north = await first(
+                telemetry.subscribe_position_velocity_ned(),
+                lambda p: p.position.north_m > start.north_m + 0.5,
+                10,
+            )
+            assert abs(north.position.east_m - start.east_m) < 0.2
+            await offboard.set_attitude(Attitude(8.0, 0.0, 0.0, 0.56))  # right wing down: east
+            east = await first(
+                telemetry.subscribe_position_velocity_ned(),
+                lambda p: p.position.east_m > north.position.east_m + 0.5,
+                10,
+            )
+            assert east.position.down_m < -0.5
+            await offboard.stop()  # MAVSDK switches to Hold
+            await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 5)
+
+    run(flight())
+
+
+def stream_attitude(conn, seconds: float, thrust: float | None, q=None) -> None:
+    type_mask = 0b111 if thrust is not None else 0b111 | 64  # THROTTLE_IGNORE
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        conn.mav.set_attitude_target_send(
+            0, 1, 1, type_mask, q or attitude_q(), 0.0, 0.0, 0.0, thrust or 0.0
+        )
+        time.sleep(0.02)
+
+
+def test_losing_the_setpoint_stream_falls_back_with_statustext(start_bridge):
+    loss_t = 0.5
+    bridge = start_bridge("--quiet", "--param", f"COM_OF_LOSS_T={loss_t}")
+    api = bridge.api()
+    stream_attitude(api, 0.5, 0.6)
+    assert command(api, MAV_CMD_DO_SET_MODE, 1, 6, 0).result == ACCEPTED
+    assert command(api, MAV_CMD_ARM, 1).result == ACCEPTED
+    stream_attitude(api, 2.0, 0.6)
+    # Attitude without thrust is no proof of life: the failsafe must still come.
+    stopped = time.monotonic()
+    stream_attitude(api, 0.05, None)
+    text = recv(api, "STATUSTEXT", 5.0, lambda m: "offboard signal lost" in m.text)
+    assert text is not None
+    assert time.monotonic() - stopped <= loss_t + 0.2 + 0.05  # one extra frame of slack
+    beat = recv(
+        api,
+        "HEARTBEAT",
+        3.0,
+        lambda m: m.get_srcComponent() == 1 and m.custom_mode == HOLD_CUSTOM_MODE,
+    )
+    assert beat is not None and beat.base_mode & 128  # still armed, holding
+
+
+def test_nan_setpoints_are_rejected_never_flown(start_bridge):
+    bridge = start_bridge("--quiet")
+    api = bridge.api()
+    stream_attitude(api, 0.5, 0.6)
+    command(api, MAV_CMD_DO_SET_MODE, 1, 6, 0)
+    command(api, MAV_CMD_ARM, 1)
+    stream_attitude(api, 1.0, 0.6)
+    api.mav.set_attitude_target_send(0, 1, 1, 0b111, [math.nan, 0, 0, 0], 0, 0, 0, 0.6)
+    api.mav.set_attitude_target_send(0, 1, 1, 0b111, attitude_q(), 0, 0, 0, math.nan)
+    assert recv(api, "STATUSTEXT", 5.0, lambda m: "not finite" in m.text) is not None
+    stream_attitude(api, 0.5, 0.6)
+    att = recv(api, "ATTITUDE", 2.0)
+    assert all(math.isfinite(v) for v in (att.roll, att.pitch, att.yaw))
+    assert abs(att.roll) < 0.05 and abs(att.pitch) < 0.05
+    beat = recv(api, "HEARTBEAT", 3.0, lambda m: m.get_srcComponent() == 1)
+    assert beat.custom_mode == OFFBOARD_CUSTOM_MODE
+
+
+def test_takeoff_land_and_kill(start_bridge):
+    bridge = start_bridge("--quiet")
+
+    async def flight() -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
+
+        async with mavsdk_system(bridge.api_port) as system:
+            telemetry, action = TelemetryAsync(system), ActionAsync(system)
+            await first(telemetry.subscribe_health(), lambda h: h.is_armable, 30)
+            await action.set_takeoff_altitude(2.0)
+            assert await action.get_takeoff_altitude() == pytest.approx(2.0)
+            await action.arm()
+            await action.takeoff()
+            await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 1.85, 20)
+            await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 10)
+            held = await first(telemetry.subscribe_position(), lambda p: True, 5)
+            assert held.relative_altitude_m == pytest.approx(2.0, abs=0.15)
+            await action.land()
+            await first(
+                telemetry.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, 30
+            )
+            await first(telemetry.subscribe_armed(), lambda a: not a, 10)  # COM_DISARM_LAND
+            await action.arm()
+            await action.takeoff()
+            await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 1.5, 20)
+            await action.kill()
+            await first(telemetry.subscribe_armed(), lambda a: not a, 3)
+            await first(
+                telemetry.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, 10
+            )
+
+    run(flight())
+
+
+def test_inner_loop_gain_parameter_changes_the_flight(start_bridge):
+    bridge = start_bridge("--quiet")
+
+    async def flight() -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        async with mavsdk_system(bridge.api_port) as system:
+            telemetry, action = TelemetryAsync(system), ActionAsync(system)
+            offboard, param = OffboardAsync(system), ParamAsync(system)
+            assert await param.get_param_float("MCPCC_R_HOD_C") == pytest.approx(10.0)
+            assert await param.get_param_int("SIM_INNER_LOOP") == 0
+            with pytest.raises(ParamError):  # ω_c·dt = 1 breaks forward Euler at 500 Hz
+                await param.set_param_float("MCPCC_R_OBS_W", 500.0)
+            assert await param.get_param_float("MCPCC_R_OBS_W") == pytest.approx(2.3)
+            await first(telemetry.subscribe_health(), lambda h: h.is_armable, 30)
+            await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.62))
+            await action.arm()
+            await offboard.start()
+            await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 1.0, 15)
+
+            async def level() -> None:
+                await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, HOVER))
+                await first(
+                    telemetry.subscribe_attitude_euler(), lambda e: abs(e.roll_deg) < 0.5, 10
+                )
+                await asyncio.sleep(0.5)
+
+            async def roll_rise_time() -> float:
+                began = time.monotonic()
+                await offboard.set_attitude(Attitude(10.0, 0.0, 0.0, 0.56))
+                await first(telemetry.subscribe_attitude_euler(), lambda e: e.roll_deg > 8.0, 10)
+                rise = time.monotonic() - began
+                await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.6))
+                return rise
+
+            await level()
+            fast = await roll_rise_time()
+            await level()
+            await param.set_param_float("MCPCC_R_HOD_C", 1.0)
+            assert await param.get_param_float("MCPCC_R_HOD_C") == pytest.approx(1.0)
+            slow = await roll_rise_time()
+            assert slow > 3 * fast and slow > 0.25, (fast, slow)  # sim: 0.07 s vs 0.41 s
+
+    run(flight())
