@@ -67,8 +67,46 @@ def test_unknown_controller_is_a_clear_usage_error():
     assert "unknown controller(s) cfo; known: cfo-mcpcc" in result.stderr
 
 
-def test_sim_bridge_says_plainly_it_is_not_built_yet():
-    result = subprocess.run(
-        [sys.executable, "-m", "sim_bridge.cli"], capture_output=True, text=True, check=False
+def sim_bridge(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "sim_bridge.cli", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=timeout,
     )
-    assert result.returncode == 2 and "not available in this release" in result.stderr
+
+
+def test_sim_bridge_help_explains_how_to_connect():
+    result = sim_bridge("--help")
+    assert result.returncode == 0
+    for needle in ("udpin://0.0.0.0:14540", "mavproxy.py", "--scenario", "side-payload"):
+        assert needle in result.stdout
+
+
+def test_sim_bridge_runs_prints_status_and_stops_cleanly():
+    from tests.e2e.conftest import free_udp_port
+
+    port = free_udp_port()
+    result = sim_bridge(
+        "--mavlink", f"udpout:127.0.0.1:{port}", "--gcs", "none", "--duration", "2.5"
+    )
+    assert result.returncode == 0, result.stderr
+    status = [line for line in result.stderr.splitlines() if line.startswith("t ")]
+    assert len(status) >= 1 and "AUTO.LOITER" in status[0] and "disarmed" in status[0]
+    assert "stopped at t =" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--mocap", "natnet://127.0.0.1"], "mocap emission is not built yet"),
+        (["--vehicle", "nowhere.toml"], "neither a preset"),
+        (["--speed", "0"], "speed must be in"),
+        (["--param", "COM_OF_LOSS_T=99"], "outside"),
+        (["--payload", "slung:-1:0.3"], "mass must be > 0"),
+    ],
+)
+def test_sim_bridge_bad_options_are_clear_errors(args, message):
+    result = sim_bridge("--gcs", "none", "--duration", "0.1", *args)
+    assert result.returncode == 2 and message in result.stderr, result.stderr
