@@ -104,6 +104,7 @@ SENSORS = (
     | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
     | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_GEOFENCE
     | mavlink.MAV_SYS_STATUS_PREARM_CHECK
 )
 CAPABILITIES = (
@@ -800,6 +801,22 @@ class PX4Vehicle:
             )
         )  # fmt: skip
 
+    def _on_ftp(self, link: Link, msg: Any) -> None:
+        """MAVLink FTP is not offered: NAK every request (FileNotFound), so clients such as
+        MAVProxy fall back to the parameter protocol at once instead of timing out."""
+        payload = bytes(msg.payload)
+        seq = int.from_bytes(payload[0:2], "little")
+        session, opcode = payload[2], payload[3]
+        reply = bytearray(251)
+        reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        reply[2], reply[3], reply[4], reply[5] = session, 129, 1, opcode  # RSP_NAK, size 1
+        reply[12] = 10  # MAV_FTP_ERR_FILENOTFOUND
+        link.send(
+            link.conn.mav.file_transfer_protocol_encode(
+                0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)
+            )
+        )
+
     def _on_timesync(self, link: Link, msg: Any) -> None:
         if msg.tc1 == 0:
             now_ns = int(self.sim.time * 1e9) + 1
@@ -1089,6 +1106,7 @@ PX4Vehicle._HANDLERS.update(
         "MISSION_CLEAR_ALL": PX4Vehicle._on_mission_clear,
         "MISSION_COUNT": PX4Vehicle._on_mission_count,
         "TIMESYNC": PX4Vehicle._on_timesync,
+        "FILE_TRANSFER_PROTOCOL": PX4Vehicle._on_ftp,
         "PING": PX4Vehicle._on_ping,
     }
 )
