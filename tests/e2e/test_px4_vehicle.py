@@ -268,3 +268,57 @@ def test_inner_loop_gain_parameter_changes_the_flight(start_bridge):
             assert slow > 3 * fast and slow > 0.25, (fast, slow)  # sim: 0.07 s vs 0.41 s
 
     run(flight())
+
+
+PREARM = 1 << 28
+
+
+def send_vision(conn, seconds: float, x: float, y: float, odometry_type: int | None = None) -> None:
+    nan21 = [math.nan] * 21
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if odometry_type is None:
+            conn.mav.vision_position_estimate_send(0, x, y, 0.0, 0.0, 0.0, 0.0, nan21, 0)
+        else:
+            conn.mav.odometry_send(
+                0, 1, 12, x, y, 0.0, [1.0, 0, 0, 0], 0, 0, 0, 0, 0, 0, nan21, nan21, 0,
+                odometry_type, 100,
+            )  # fmt: skip
+        time.sleep(0.02)
+
+
+def test_external_vision_is_the_position_estimate_when_enabled(start_bridge):
+    bridge = start_bridge("--quiet", "--param", "EKF2_EV_CTRL=3")
+    api = bridge.api()
+    status = recv(api, "SYS_STATUS", 5.0)
+    assert not status.onboard_control_sensors_health & PREARM  # no vision yet
+    assert command(api, MAV_CMD_ARM, 1).result != ACCEPTED
+    assert recv(api, "STATUSTEXT", 5.0, lambda m: "no valid local position" in m.text)
+    near = lambda x, y: lambda m: abs(m.x - x) < 0.05 and abs(m.y - y) < 0.05
+    send_vision(api, 1.0, 1.0, -2.0, odometry_type=6)  # MOCAP-typed: PX4 does not fuse it
+    # what the vehicle sent meanwhile is queued: none of it used the odometry
+    assert recv(api, "LOCAL_POSITION_NED", 1.0, near(1.0, -2.0)) is None
+    assert recv(api, "SYS_STATUS", 1.0, lambda m: m.onboard_control_sensors_health & PREARM) is None
+    send_vision(api, 1.0, 1.0, -2.0)  # VISION_POSITION_ESTIMATE
+    assert recv(api, "LOCAL_POSITION_NED", 3.0, near(1.0, -2.0)) is not None
+    assert recv(api, "SYS_STATUS", 3.0, lambda m: m.onboard_control_sensors_health & PREARM)
+    send_vision(api, 1.0, 3.0, 0.5, odometry_type=2)  # VISION-typed ODOMETRY
+    assert recv(api, "LOCAL_POSITION_NED", 3.0, near(3.0, 0.5)) is not None
+    stale = recv(api, "SYS_STATUS", 5.0, lambda m: not m.onboard_control_sensors_health & PREARM)
+    assert stale is not None  # vision stopped: the estimate is invalid again
+
+
+def test_speed_factor_scales_sim_time_but_not_heartbeats(start_bridge):
+    bridge = start_bridge("--quiet", "--speed", "4")
+    gcs = bridge.gcs()
+    first_att = recv(gcs, "ATTITUDE", 5.0)
+    began = time.monotonic()
+    beats = 0
+    while time.monotonic() - began < 3.0:
+        if recv(gcs, "HEARTBEAT", 0.3, lambda m: m.get_srcComponent() == 1) is not None:
+            beats += 1
+    last_att = recv(gcs, "ATTITUDE", 5.0)
+    wall = time.monotonic() - began
+    sim = (last_att.time_boot_ms - first_att.time_boot_ms) / 1000
+    assert sim / wall == pytest.approx(4.0, rel=0.25)
+    assert 2 <= beats <= 4  # 1 Hz wall clock
