@@ -204,6 +204,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    print(
+        "sim-bridge: preparing the simulator (the first run on a machine compiles it)",
+        file=sys.stderr,
+        flush=True,
+    )
     from sim_bridge.mavlink.vehicle import PX4Vehicle, VehicleOptions
 
     try:

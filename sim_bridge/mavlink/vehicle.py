@@ -250,6 +250,9 @@ class PX4Vehicle:
     def __init__(self, options: VehicleOptions) -> None:
         self.options = options
         self.params = ParamTable(options.params)
+        # Compile (or load from numba's cache) before going on the wire, so the first
+        # heartbeat is not followed by a silence of several seconds.
+        Simulation(options.simulation, record=False).advance(SLICE)
         self.sim = Simulation(options.simulation, record=False)
         self.sim.armed = False
         self.vehicle = options.simulation.vehicle
