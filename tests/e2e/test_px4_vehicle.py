@@ -252,12 +252,15 @@ def test_inner_loop_gain_parameter_changes_the_flight(start_bridge):
                 await asyncio.sleep(0.5)
 
             async def roll_rise_time() -> float:
-                began = time.monotonic()
+                """1° → 8° of a 10° roll step, on the vehicle's own clock (the
+                ATTITUDE timestamps), so link latency and a loaded machine do not count."""
+                stream = telemetry.subscribe_attitude_euler()
                 await offboard.set_attitude(Attitude(10.0, 0.0, 0.0, 0.56))
-                await first(telemetry.subscribe_attitude_euler(), lambda e: e.roll_deg > 8.0, 10)
-                rise = time.monotonic() - began
+                start = await first(stream, lambda e: e.roll_deg > 1.0, 10)
+                stream = telemetry.subscribe_attitude_euler()
+                end = await first(stream, lambda e: e.roll_deg > 8.0, 10)
                 await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.6))
-                return rise
+                return (end.timestamp_us - start.timestamp_us) * 1e-6
 
             await level()
             fast = await roll_rise_time()
@@ -265,7 +268,7 @@ def test_inner_loop_gain_parameter_changes_the_flight(start_bridge):
             await param.set_param_float("MCPCC_R_HOD_C", 1.0)
             assert await param.get_param_float("MCPCC_R_HOD_C") == pytest.approx(1.0)
             slow = await roll_rise_time()
-            assert slow > 3 * fast and slow > 0.25, (fast, slow)  # sim: 0.07 s vs 0.41 s
+            assert slow > 4 * fast and slow > 0.2, (fast, slow)  # sim: 0.05 s vs 0.33 s
 
     run(flight())
 
