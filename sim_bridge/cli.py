@@ -15,6 +15,7 @@ from sim_bridge.disturbances.payloads import RigidPayload, SlungPayload, midpoin
 from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet, WindSource, WindTunnel
 from sim_bridge.dynamics.vehicle import PRESETS, Vehicle, load_vehicle
 from sim_bridge.inner.attitude import InnerLoopConfig
+from sim_bridge.mocap.server import MocapOptions
 from sim_bridge.sim import Payload, SimulationConfig
 
 SCENARIOS = {
@@ -109,10 +110,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     links.add_argument(
         "--mocap",
-        default="none",
-        metavar="none|URL",
-        help="motion-capture emission (default: none; the NatNet emitter is not built yet)",
+        default="natnet://127.0.0.1",
+        metavar="none|natnet://HOST[:PORT]",
+        help="emit the pose as OptiTrack Motive does: NatNet 4.1, command port 1510, "
+        "multicast 239.255.42.99:1511 on HOST's interface (default: natnet://127.0.0.1)",
     )
+    mocap = parser.add_argument_group("motion capture")
+    mocap.add_argument("--mocap-rate", type=float, default=120.0, metavar="HZ", help="default: 120")
+    mocap.add_argument("--mocap-up", choices=("y", "z"), default="y", help="Motive's up axis")
+    mocap.add_argument("--mocap-data-port", type=int, default=1511, metavar="PORT")
+    mocap.add_argument("--mocap-unicast", action="store_true", help="unicast to connected clients")
+    mocap.add_argument(
+        "--mocap-noise", type=float, default=0.3, metavar="MM", help="σ, default 0.3"
+    )
+    mocap.add_argument("--mocap-latency", type=float, default=5.0, metavar="MS", help="default 5")
+    mocap.add_argument("--mocap-drop", type=float, default=0.0, metavar="P", help="frame loss")
+    mocap.add_argument(
+        "--mocap-occlusions", type=float, default=0.0, metavar="N", help="bursts per minute"
+    )
+    mocap.add_argument("--mocap-body", default="vehicle", metavar="NAME", help="rigid-body name")
     world = parser.add_argument_group("world")
     world.add_argument("--scenario", choices=sorted(SCENARIOS), default="calm")
     world.add_argument("--wind", type=_triple, metavar="VN,VE,VD", help="constant wind, m/s (NED)")
@@ -195,15 +211,36 @@ def _simulation(args: argparse.Namespace) -> SimulationConfig:
     )
 
 
+def _mocap(args: argparse.Namespace) -> MocapOptions | None:
+    if args.mocap == "none":
+        return None
+    scheme, sep, rest = args.mocap.partition("://")
+    if scheme != "natnet" or not sep or not rest:
+        raise ConfigError(f"--mocap {args.mocap!r}: use none or natnet://HOST[:PORT]")
+    host, colon, port = rest.partition(":")
+    try:
+        command_port = int(port) if colon else 1510
+    except ValueError:
+        raise ConfigError(f"--mocap {args.mocap!r}: port {port!r} is not a number") from None
+    return MocapOptions(
+        host=host,
+        command_port=command_port,
+        data_port=args.mocap_data_port,
+        multicast=not args.mocap_unicast,
+        rate_hz=args.mocap_rate,
+        up_axis=args.mocap_up,
+        position_noise=args.mocap_noise * 1e-3,
+        latency=args.mocap_latency * 1e-3,
+        drop_probability=args.mocap_drop,
+        occlusions_per_minute=args.mocap_occlusions,
+        body_name=args.mocap_body,
+        seed=args.seed,
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sim-bridge`` console script."""
     args = build_parser().parse_args(argv)
-    if args.mocap != "none":
-        print(
-            f"sim-bridge: --mocap {args.mocap}: mocap emission is not built yet; use --mocap none",
-            file=sys.stderr,
-        )
-        return 2
     print(
         "sim-bridge: preparing the simulator (the first run on a machine compiles it)",
         file=sys.stderr,
@@ -214,6 +251,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         options = VehicleOptions(
             simulation=_simulation(args),
+            mocap=_mocap(args),
             api_url=args.mavlink,
             gcs_url=None if args.gcs == "none" else args.gcs,
             speed=args.speed,
@@ -230,6 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         nonlocal stopping
         stopping = True
 
+    sys.setswitchinterval(2e-4)  # the NatNet thread must get the GIL on time
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     deadline = None if args.duration is None else time.monotonic() + args.duration
@@ -237,7 +276,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"sim-bridge: {sim.vehicle.name} vehicle, {args.inner} inner loop at "
         f"{sim.inner.rate_hz:g} Hz, scenario {args.scenario}; API {args.mavlink}, "
-        f"GCS {args.gcs}; {args.speed:g}× real time",
+        f"GCS {args.gcs}; mocap {args.mocap}; {args.speed:g}× real time",
         file=sys.stderr,
         flush=True,
     )

@@ -45,6 +45,7 @@ from sim_bridge.mavlink.setpoints import (
     attitude_target,
     position_target,
 )
+from sim_bridge.mocap.server import MocapOptions, NatNetServer
 from sim_bridge.sim import Setpoint, Simulation, SimulationConfig
 
 Vec = np.ndarray
@@ -132,6 +133,8 @@ class VehicleOptions:
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     """Latitude, longitude (deg) and altitude AMSL (m) of the local origin."""
     params: dict[str, float] = field(default_factory=dict)
+    mocap: MocapOptions | None = None
+    """NatNet emission of the vehicle's pose, or None."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -263,6 +266,7 @@ class PX4Vehicle:
         if options.gcs_url:
             self.links.append(Link(options.gcs_url, NORMAL_RATES, "gcs"))
         self.rng = np.random.default_rng(options.seed + 1)
+        self.mocap = None if options.mocap is None else NatNetServer(options.mocap)
         self.inner_config = options.simulation.inner
         self._apply_inner_params_from_config()
         self.estimate = self._estimate()
@@ -529,6 +533,8 @@ class PX4Vehicle:
             velocity = self.sim.origin_velocity()
             self.sim.advance(SLICE)
             self.acceleration = (self.sim.origin_velocity() - velocity) / SLICE
+            if self.mocap is not None:
+                self.mocap.publish(self.sim.origin_position(), self.sim.x[6:10])
             self._send_streams()
 
     # -- the wire ----------------------------------------------------------------------
@@ -1073,6 +1079,9 @@ class PX4Vehicle:
         """Fly in real time (× ``speed``) until ``stop()`` is true."""
         self.wall_start = time.monotonic()
         self.sim_start = self.sim.time
+        if self.mocap is not None:
+            self.mocap.publish(self.sim.origin_position(), self.sim.x[6:10])
+            self.mocap.start()
         next_status = self.wall_start + 1.0
         speed = self.options.speed
         while not stop():
@@ -1090,6 +1099,8 @@ class PX4Vehicle:
             time.sleep(0.0005)
 
     def close(self) -> None:
+        if self.mocap is not None:
+            self.mocap.stop()
         for link in self.links:
             link.close()
 

@@ -71,6 +71,8 @@ def start_bridge(tmp_path: Path) -> Iterator[Callable[..., Bridge]]:
 
     def start(*extra: str) -> Bridge:
         api, gcs = free_udp_port(), free_udp_port()
+        if "--mocap" not in extra:
+            extra = ("--mocap", "none", *extra)
         log = tmp_path / f"sim-bridge-{len(bridges)}.log"
         command = [
             sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{api}",

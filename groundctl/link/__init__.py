@@ -1,0 +1,1 @@
+"""The MAVSDK link to the vehicle (DESIGN 6)."""

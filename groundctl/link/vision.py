@@ -1,0 +1,126 @@
+"""Forward mocap to the vehicle as PX4's EKF2 wants it (DESIGN 6, px4_sim.md §2):
+VISION_POSITION_ESTIMATE through MAVSDK's mocap plugin, at a fixed rate (≥ 30 Hz) with
+a pose covariance, ``reset_counter`` bumped after each tracking loss so EKF2 resets
+instead of fusing a jump. (MOCAP-typed ODOMETRY would land in PX4's mocap topic, which
+EKF2 does not fuse; MAVSDK's ``set_odometry`` defaults to that type.)
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+from groundctl.control.rotations import euler_from_quat
+from groundctl.mocap.source import MocapSource
+
+
+@dataclass
+class ForwardStats:
+    sent: int = 0
+    skipped_stale: int = 0
+    resets: int = 0
+    latency: deque[float] | None = None
+    """s from a sample's arrival to its message leaving through MAVSDK (recent ones)."""
+
+    def percentile(self, q: float) -> float:
+        values = sorted(self.latency or ())
+        if not values:
+            return math.nan
+        return values[min(len(values) - 1, int(q / 100 * len(values)))]
+
+
+class VisionForwarder:
+    """Sends the newest good pose every ``1/rate_hz`` s; nothing when it is stale."""
+
+    def __init__(
+        self,
+        system: Any,
+        source: MocapSource,
+        rate_hz: float = 50.0,
+        stale_after: float = 0.2,
+        position_sigma: float = 0.005,
+        angle_sigma: float = 0.01,
+    ) -> None:
+        from mavsdk.asyncio.plugins.mocap import MocapAsync
+
+        if not rate_hz >= 30.0:
+            raise ValueError(f"PX4 needs external vision at >= 30 Hz, got {rate_hz!r}")
+        self.mocap = MocapAsync(system)
+        self.source = source
+        self.rate_hz = rate_hz
+        self.stale_after = stale_after
+        self.position_var = position_sigma**2
+        self.angle_var = angle_sigma**2
+        self.reset_counter = 0
+        self.was_stale = False
+        self.stats = ForwardStats(latency=deque(maxlen=5000))
+        self.task: asyncio.Task[None] | None = None
+
+    def _covariance(self) -> list[float]:
+        """Upper triangle of the 6 × 6 pose covariance (x, y, z, roll, pitch, yaw)."""
+        cov = [0.0] * 21
+        index = 0
+        for row in range(6):
+            for col in range(row, 6):
+                if row == col:
+                    cov[index] = self.position_var if row < 3 else self.angle_var
+                index += 1
+        return cov
+
+    async def send_once(self) -> bool:
+        from mavsdk.asyncio.plugins.mocap import (
+            AngleBody,
+            Covariance,
+            PositionBody,
+            VisionPositionEstimate,
+        )
+
+        sample = self.source.latest()
+        now = time.monotonic()
+        if sample is None or now - sample.received > self.stale_after:
+            self.stats.skipped_stale += 1
+            self.was_stale = True
+            return False
+        if self.was_stale:
+            self.reset_counter = (self.reset_counter + 1) % 256
+            self.stats.resets += 1
+            self.was_stale = False
+        roll, pitch, yaw = euler_from_quat(sample.attitude)
+        x, y, z = (float(v) for v in sample.position)
+        estimate = VisionPositionEstimate(
+            0,  # "now": MAVSDK stamps it
+            PositionBody(x, y, z),
+            AngleBody(roll, pitch, yaw),
+            Covariance(self._covariance()),
+            self.reset_counter,
+        )
+        await self.mocap.set_vision_position_estimate(estimate)
+        assert self.stats.latency is not None
+        self.stats.latency.append(time.monotonic() - sample.received)
+        self.stats.sent += 1
+        return True
+
+    async def run(self) -> None:
+        period = 1.0 / self.rate_hz
+        deadline = time.monotonic()
+        while True:
+            await self.send_once()
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay < -0.5:
+                deadline = time.monotonic()
+            await asyncio.sleep(max(0.0, delay))
+
+    def start(self) -> None:
+        self.task = asyncio.create_task(self.run())
+
+    async def stop(self) -> None:
+        if self.task is not None:
+            self.task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self.task

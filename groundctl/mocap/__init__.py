@@ -1,0 +1,1 @@
+"""Motion capture in: wire formats, frame conversion, sources, statistics (DESIGN 6)."""

@@ -1,0 +1,185 @@
+"""One interface for every mocap backend: timestamped NED poses of a named rigid body,
+live statistics, and velocity from the pose stream (DESIGN 6).
+
+A backend calls :meth:`PoseTracker.add` for each frame it decodes (already in NED/FRD)
+and :meth:`PoseTracker.malformed` for each datagram it could not use. Dropouts hold the
+last good sample; its age tells the guard how stale it is.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from groundctl.control.types import ConfigError, Vec
+
+
+@dataclass(frozen=True)
+class PoseSample:
+    """A rigid body's pose in NED/FRD as received."""
+
+    body: str
+    position: Vec
+    attitude: Vec
+    """Quaternion ``[w, x, y, z]``, FRD → NED."""
+    velocity: Vec
+    """NED m/s from the pose stream (see :class:`VelocityFilter` for its delay)."""
+    valid: bool
+    """Tracked in this frame; False samples are never the "last good" one."""
+    received: float
+    """Monotonic s when the frame arrived."""
+    source_time: float | None = None
+    """The server's own timestamp (s), when the protocol carries one."""
+    latency: float | None = None
+    """Server-side latency (exposure → transmit, s), when the protocol carries it."""
+    frame: int | None = None
+
+
+@dataclass(frozen=True)
+class MocapStats:
+    received: int
+    """Frames that carried the body (tracked or not)."""
+    rate_hz: float
+    """Over the last second of arrivals."""
+    age: float
+    """s since the newest good sample (inf before the first)."""
+    jitter: float
+    """s, standard deviation of the inter-arrival time over the last second."""
+    dropouts: int
+    """Frames missing from the server's frame numbering."""
+    lost: int
+    """Frames in which the body was not tracked (occlusion)."""
+    malformed: int
+    """Datagrams that could not be decoded."""
+
+
+class VelocityFilter:
+    """Velocity by finite difference of positions, low-passed (first order, ``cutoff``).
+
+    For a steady ramp the estimate lags by ``Δt/2 + 1/(2π f_c)``: the half sample of
+    the difference plus the filter's group delay at low frequency (about 9 ms at 120 Hz
+    and the default 20 Hz cutoff).
+    """
+
+    def __init__(self, cutoff_hz: float = 20.0) -> None:
+        if not (math.isfinite(cutoff_hz) and cutoff_hz > 0.0):
+            raise ConfigError(f"velocity cutoff must be > 0 Hz, got {cutoff_hz!r}")
+        self.cutoff_hz = cutoff_hz
+        self.last: tuple[float, Vec] | None = None
+        self.velocity = np.zeros(3)
+
+    def delay(self, dt: float) -> float:
+        return dt / 2 + 1.0 / (2 * math.pi * self.cutoff_hz)
+
+    def reset(self) -> None:
+        self.last = None
+        self.velocity = np.zeros(3)
+
+    def update(self, t: float, position: Vec) -> Vec:
+        if self.last is not None:
+            dt = t - self.last[0]
+            if 0.0 < dt < 0.5:
+                raw = (position - self.last[1]) / dt
+                alpha = dt / (dt + 1.0 / (2 * math.pi * self.cutoff_hz))
+                self.velocity = self.velocity + alpha * (raw - self.velocity)
+            elif dt >= 0.5:  # a long gap: start over rather than difference across it
+                self.velocity = np.zeros(3)
+        self.last = (t, position.copy())
+        return self.velocity.copy()
+
+
+class PoseTracker:
+    """Thread-safe newest sample and statistics for one rigid body."""
+
+    def __init__(self, body: str, velocity_cutoff_hz: float = 20.0) -> None:
+        self.body = body
+        self.velocity = VelocityFilter(velocity_cutoff_hz)
+        self.lock = threading.Lock()
+        self.latest_good: PoseSample | None = None
+        self.newest: PoseSample | None = None
+        self.arrivals: deque[float] = deque(maxlen=4000)
+        self.received = 0
+        self.dropouts = 0
+        self.lost = 0
+        self.malformed_count = 0
+        self.last_frame: int | None = None
+        self.listeners: list[Callable[[PoseSample], None]] = []
+
+    def malformed(self) -> None:
+        with self.lock:
+            self.malformed_count += 1
+
+    def add(
+        self,
+        position: Vec,
+        attitude: Vec,
+        valid: bool,
+        received: float | None = None,
+        source_time: float | None = None,
+        latency: float | None = None,
+        frame: int | None = None,
+    ) -> PoseSample:
+        now = time.monotonic() if received is None else received
+        finite = bool(np.all(np.isfinite(position)) and np.all(np.isfinite(attitude)))
+        valid = valid and finite
+        with self.lock:
+            if frame is not None and self.last_frame is not None and frame > self.last_frame + 1:
+                self.dropouts += frame - self.last_frame - 1
+            if frame is not None:
+                self.last_frame = frame
+            self.received += 1
+            self.arrivals.append(now)
+            if valid:
+                velocity = self.velocity.update(now, position)
+            else:
+                self.lost += 1
+                velocity = self.velocity.velocity.copy()
+            sample = PoseSample(
+                self.body, position, attitude, velocity, valid, now, source_time, latency, frame
+            )
+            self.newest = sample
+            if valid:
+                self.latest_good = sample
+            listeners = list(self.listeners)
+        for listener in listeners:
+            listener(sample)
+        return sample
+
+    def stats(self, now: float | None = None) -> MocapStats:
+        now = time.monotonic() if now is None else now
+        with self.lock:
+            recent = [t for t in self.arrivals if now - t <= 1.0]
+            gaps = np.diff(recent) if len(recent) > 2 else np.zeros(0)
+            age = math.inf if self.latest_good is None else now - self.latest_good.received
+            return MocapStats(
+                received=self.received,
+                rate_hz=float(len(recent) - 1) / (recent[-1] - recent[0])
+                if len(recent) > 2
+                else 0.0,
+                age=age,
+                jitter=float(np.std(gaps)) if len(gaps) else 0.0,
+                dropouts=self.dropouts,
+                lost=self.lost,
+                malformed=self.malformed_count,
+            )
+
+
+class MocapSource(Protocol):
+    """What the runtime uses: start, the newest good sample, statistics, stop."""
+
+    body: str
+
+    async def start(self, timeout: float = 5.0) -> None: ...
+
+    def latest(self) -> PoseSample | None: ...
+
+    def stats(self) -> MocapStats: ...
+
+    async def stop(self) -> None: ...

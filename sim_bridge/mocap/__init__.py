@@ -1,0 +1,1 @@
+"""The simulated vehicle's motion-capture emission (DESIGN 5.5)."""
