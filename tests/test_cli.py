@@ -89,7 +89,14 @@ def test_sim_bridge_runs_prints_status_and_stops_cleanly():
 
     port = free_udp_port()
     result = sim_bridge(
-        "--mavlink", f"udpout:127.0.0.1:{port}", "--gcs", "none", "--duration", "2.5"
+        "--mavlink",
+        f"udpout:127.0.0.1:{port}",
+        "--gcs",
+        "none",
+        "--mocap",
+        "none",
+        "--duration",
+        "2.5",
     )
     assert result.returncode == 0, result.stderr
     status = [line for line in result.stderr.splitlines() if line.startswith("t ")]
@@ -100,7 +107,8 @@ def test_sim_bridge_runs_prints_status_and_stops_cleanly():
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--mocap", "natnet://127.0.0.1"], "mocap emission is not built yet"),
+        (["--mocap", "udp://127.0.0.1"], "use none or natnet://HOST"),
+        (["--mocap-rate", "5000"], "mocap rate must be 1..1000 Hz"),
         (["--vehicle", "nowhere.toml"], "neither a preset"),
         (["--speed", "0"], "speed must be in"),
         (["--param", "COM_OF_LOSS_T=99"], "outside"),

@@ -35,7 +35,7 @@ class ForwardStats:
 
 
 class VisionForwarder:
-    """Sends the newest good pose every ``1/rate_hz`` s; nothing when it is stale."""
+    """Sends the newest good pose at ``rate_hz``; nothing when it is stale."""
 
     def __init__(
         self,
@@ -106,15 +106,25 @@ class VisionForwarder:
         return True
 
     async def run(self) -> None:
+        """Forward each new sample as it arrives, at most ``rate_hz`` times a second:
+        the message leaves within a millisecond of the pose, not on a clock of its own."""
         period = 1.0 / self.rate_hz
-        deadline = time.monotonic()
+        last_sent = -1.0
+        last_received = -1.0
         while True:
-            await self.send_once()
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay < -0.5:
-                deadline = time.monotonic()
-            await asyncio.sleep(max(0.0, delay))
+            sample = self.source.latest()
+            now = time.monotonic()
+            fresh = sample is not None and sample.received > last_received
+            if fresh and now - last_sent >= period * 0.95:
+                assert sample is not None
+                last_received = sample.received
+                if await self.send_once():
+                    last_sent = now
+            elif (
+                sample is None or now - sample.received > self.stale_after
+            ) and not self.was_stale:
+                await self.send_once()  # records the staleness, sends nothing
+            await asyncio.sleep(0.001)
 
     def start(self) -> None:
         self.task = asyncio.create_task(self.run())

@@ -264,17 +264,18 @@ class NatNetServer:
                 self.last_error = repr(err)
 
     def _send(self, datagram: bytes) -> None:
+        """Multicast from the data socket; unicast from the command socket (clients that
+        connected their command socket accept datagrams from that address only) to each
+        client's command address and to its data port."""
         opts = self.options
-        targets = []
         if opts.multicast:
-            targets.append((opts.group, opts.data_port))
+            with contextlib.suppress(OSError):
+                self.data.sendto(datagram, (opts.group, opts.data_port))
         else:
             with self.lock:
-                for host, port in self.clients:
-                    targets += [(host, port), (host, opts.data_port)]
-        for target in targets:
-            try:
-                self.data.sendto(datagram, target)
-            except OSError:
-                continue
+                clients = list(self.clients)
+            for host, port in clients:
+                for target in ((host, port), (host, opts.data_port)):
+                    with contextlib.suppress(OSError):
+                        self.command.sendto(datagram, target)
         self.stats.frames_sent += 1
