@@ -143,6 +143,8 @@ def stream_attitude(conn, seconds: float, thrust: float | None, q=None) -> None:
             0, 1, 1, type_mask, q or attitude_q(), 0.0, 0.0, 0.0, thrust or 0.0
         )
         time.sleep(0.02)
+        while conn.recv_match(blocking=False) is not None:
+            pass  # keep our receive buffer from overflowing (it would drop STATUSTEXT)
 
 
 def test_losing_the_setpoint_stream_falls_back_with_statustext(start_bridge):
