@@ -1,0 +1,307 @@
+"""Mission files (TOML under ``missions/``): vehicle, controller with gain overrides,
+trajectory segments, guard limits, success criteria, and the disturbance schedule for
+flights against the simulator (DESIGN 6–7).
+
+A file that does not parse or validate raises :class:`MissionError` naming the file,
+the line and the field, before anything is armed.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from groundctl.control.registry import CONTROLLERS, make_config
+from groundctl.control.types import ConfigError, G
+from groundctl.mission.trajectory import Hold, Move, Periodic, Segment, Trajectory
+
+SEGMENT_FIELDS: dict[str, dict[str, Any]] = {
+    "takeoff": {"altitude": None, "speed": 0.5},
+    "hover": {"duration": None},
+    "goto": {"position": None, "speed": 0.5},
+    "line": {"to": None, "speed": 0.5},
+    "circle": {"radius": None, "speed": 0.5, "laps": 1.0, "ramp": 1.0},
+    "figure8": {"size": None, "speed": 0.5, "laps": 1.0, "ramp": 1.0},
+    "helix": {"radius": None, "speed": 0.5, "laps": 1.0, "climb": 0.2, "ramp": 1.0},
+    "land": {"speed": 0.4},
+}
+"""Per segment type: its fields and defaults (None: required)."""
+
+MAX_SPEED = 5.0
+"""m/s: faster than any lab flight; a mission asking for more is a typo."""
+
+
+class MissionError(ValueError):
+    """A mission that must not be flown; the message names file, line and field."""
+
+
+@dataclass(frozen=True)
+class GuardLimits:
+    geofence_min: tuple[float, float, float] = (-5.0, -5.0, -4.0)
+    geofence_max: tuple[float, float, float] = (5.0, 5.0, 0.5)
+    """NED box, m."""
+    max_tilt_deg: float = 40.0
+    min_altitude: float = -0.5
+    max_altitude: float = 4.0
+    mocap_timeout: float = 0.2
+    """s without a good mocap sample before the guard holds."""
+    mocap_rate_window: tuple[float, float] = (60.0, 1000.0)
+    late_loop: float = 0.05
+    """s a control tick may be late before the guard holds."""
+    land_after_hold: float = 2.0
+    """s in hold before the guard lands."""
+
+
+@dataclass(frozen=True)
+class Mission:
+    name: str
+    description: str
+    source: str
+    vehicle: str
+    controller: str
+    controller_config: Any
+    rate_hz: float | None
+    segments: list[dict[str, Any]]
+    guard: GuardLimits
+    success: dict[str, float]
+    disturbances: list[dict[str, Any]] = field(default_factory=list)
+
+    def trajectory(self, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Trajectory:
+        """The reference, starting on the ground at ``start`` (NED)."""
+        point = np.array(start, dtype=np.float64)
+        built: list[Segment] = []
+        for seg in self.segments:
+            kind = seg["type"]
+            if kind == "takeoff":
+                end = np.array([point[0], point[1], -seg["altitude"]])
+                built.append(Move.at_speed(point, end, seg["speed"]))
+            elif kind == "hover":
+                built.append(Hold(point.copy(), seg["duration"]))
+            elif kind in ("goto", "line"):
+                end = np.array(seg["position" if kind == "goto" else "to"], dtype=np.float64)
+                built.append(Move.at_speed(point, end, seg["speed"]))
+            elif kind == "land":
+                end = np.array([point[0], point[1], 0.0])
+                built.append(Move.at_speed(point, end, seg["speed"]))
+            else:
+                size = float(seg["radius"] if "radius" in seg else seg["size"])
+                shape = "figure8" if kind == "figure8" else "circle"
+                rate = seg["speed"] / size
+                climb = -seg.get("climb", 0.0) if kind == "helix" else 0.0
+                built.append(
+                    Periodic(shape, point.copy(), size, rate, seg["laps"], seg["ramp"], climb)
+                )
+            last = built[-1]
+            point = last.at(last.duration).position.copy()
+        return Trajectory(built)
+
+
+def _line_of(text: str, key: str, table: str | None = None, index: int = 0) -> int:
+    """Best effort: the line (1-based) where ``key`` is set, inside the ``index``-th
+    ``[[table]]`` / ``[table]`` when given."""
+    lines = text.splitlines()
+    start = 0
+    if table is not None:
+        header = re.compile(rf"^\s*\[\[?\s*{re.escape(table)}\s*\]\]?\s*$")
+        seen = -1
+        for i, line in enumerate(lines):
+            if header.match(line):
+                seen += 1
+                if seen == index:
+                    start = i
+                    break
+        else:
+            return 0
+        if not key:
+            return start + 1
+    pattern = re.compile(rf"^\s*{re.escape(key)}\s*=")
+    for i in range(start, len(lines)):
+        if i > start and table is not None and lines[i].lstrip().startswith("["):
+            break
+        if pattern.match(lines[i]):
+            return i + 1
+    return start + 1 if table is not None else 0
+
+
+class _Reader:
+    def __init__(self, text: str, source: str) -> None:
+        self.text = text
+        self.source = source
+
+    def fail(
+        self, message: str, key: str = "", table: str | None = None, index: int = 0
+    ) -> MissionError:
+        line = _line_of(self.text, key, table, index) if (key or table) else 0
+        where = f"{self.source}:{line}" if line else self.source
+        name = f"{table}.{key}" if table and key else (key or table or "")
+        return MissionError(f"{where}: {name + ': ' if name else ''}{message}")
+
+    def number(
+        self,
+        table: str | None,
+        data: dict[str, Any],
+        key: str,
+        index: int = 0,
+        positive: bool = True,
+    ) -> float:
+        value = data[key]
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise self.fail(f"must be a number, got {value!r}", key, table, index)
+        if positive and value <= 0:
+            raise self.fail(f"must be > 0, got {value!r}", key, table, index)
+        return float(value)
+
+    def vector(
+        self, table: str | None, data: dict[str, Any], key: str, length: int, index: int = 0
+    ) -> list[float]:
+        value = data[key]
+        if not (isinstance(value, list) and len(value) == length):
+            raise self.fail(f"must be {length} numbers, got {value!r}", key, table, index)
+        if not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in value
+        ):
+            raise self.fail(f"must be finite numbers, got {value!r}", key, table, index)
+        return [float(v) for v in value]
+
+    def only(self, table: str, data: dict[str, Any], known: set[str], index: int = 0) -> None:
+        for key in data:
+            if key not in known:
+                raise self.fail(
+                    f"unknown field (known: {', '.join(sorted(known))})", key, table, index
+                )
+
+
+TOP_LEVEL = {"mission", "vehicle", "controller", "segment", "guard", "success", "disturbance"}
+
+
+def parse_mission(text: str, source: str = "<mission>") -> Mission:
+    """Validate a mission file's text; raises :class:`MissionError`."""
+    reader = _Reader(text, source)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise MissionError(f"{source}: not valid TOML: {err}") from None
+    for key in data:
+        if key not in TOP_LEVEL:
+            raise reader.fail(f"unknown table (known: {', '.join(sorted(TOP_LEVEL))})", key)
+    meta = data.get("mission", {})
+    reader.only("mission", meta, {"name", "description"})
+    vehicle = data.get("vehicle", {})
+    reader.only("vehicle", vehicle, {"preset", "file"})
+    vehicle_name = str(vehicle.get("file", vehicle.get("preset", "standard")))
+
+    ctrl = data.get("controller", {})
+    reader.only("controller", ctrl, {"name", "rate_hz", "gains"})
+    name = ctrl.get("name", "cfo-mcpcc")
+    if name not in CONTROLLERS:
+        raise reader.fail(
+            f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})", "name", "controller"
+        )
+    try:
+        config = make_config(name, ctrl.get("gains", {}))
+    except ConfigError as err:
+        raise reader.fail(str(err), "", "controller.gains") from None
+    rate = reader.number("controller", ctrl, "rate_hz") if "rate_hz" in ctrl else None
+
+    segments = data.get("segment", [])
+    if not isinstance(segments, list) or not segments:
+        raise reader.fail("a mission needs at least one [[segment]]", "segment")
+    guard_data = data.get("guard", {})
+    guard_fields = set(GuardLimits.__dataclass_fields__)
+    reader.only("guard", guard_data, guard_fields)
+    guard_values: dict[str, Any] = {}
+    for key, value in guard_data.items():
+        if isinstance(value, list):
+            guard_values[key] = tuple(reader.vector("guard", guard_data, key, len(value)))
+        else:
+            guard_values[key] = reader.number("guard", guard_data, key, positive=False)
+    guard = GuardLimits(**guard_values)
+    max_accel = G * math.tan(math.radians(guard.max_tilt_deg)) * 0.7
+
+    checked: list[dict[str, Any]] = []
+    for i, seg in enumerate(segments):
+        kind = seg.get("type")
+        if kind not in SEGMENT_FIELDS:
+            raise reader.fail(
+                f"unknown segment type {kind!r} (known: {', '.join(SEGMENT_FIELDS)})",
+                "type",
+                "segment",
+                i,
+            )
+        spec = SEGMENT_FIELDS[kind]
+        reader.only("segment", seg, {"type", *spec}, i)
+        out: dict[str, Any] = {"type": kind}
+        for key, default in spec.items():
+            if key not in seg:
+                if default is None:
+                    raise reader.fail(f"{kind} needs {key!r}", "type", "segment", i)
+                out[key] = default
+            elif key in ("position", "to"):
+                out[key] = reader.vector("segment", seg, key, 3, i)
+            else:
+                out[key] = reader.number("segment", seg, key, i, positive=key != "climb")
+        if out.get("speed", 0.0) > MAX_SPEED:
+            raise reader.fail(
+                f"infeasible speed {out['speed']:g} m/s (at most {MAX_SPEED:g})",
+                "speed",
+                "segment",
+                i,
+            )
+        size = out.get("radius", out.get("size"))
+        if size is not None:
+            accel = out["speed"] ** 2 / size * (1.0 if kind != "figure8" else math.sqrt(5.0))
+            if accel > max_accel:
+                raise reader.fail(
+                    f"infeasible speed {out['speed']:g} m/s: needs {accel:.1f} m/s² on this path, "
+                    f"the {guard.max_tilt_deg:g}° tilt limit allows {max_accel:.1f}",
+                    "speed", "segment", i,
+                )  # fmt: skip
+        checked.append(out)
+
+    success = data.get("success", {})
+    reader.only("success", success, {"max_rmse_m", "max_error_m"})
+    success_values = {k: reader.number("success", success, k) for k in success}
+    disturbances = data.get("disturbance", [])
+    for i, item in enumerate(disturbances):
+        reader.only(
+            "disturbance",
+            item,
+            {"at", "wind", "remove_wind", "attach", "release", "motor_fault"},
+            i,
+        )
+        if "at" not in item:
+            raise reader.fail("needs 'at' (s after takeoff)", "", "disturbance", i)
+        reader.number("disturbance", item, "at", i, positive=False)
+    return Mission(
+        name=str(meta.get("name", Path(source).stem)),
+        description=str(meta.get("description", "")),
+        source=source,
+        vehicle=vehicle_name,
+        controller=name,
+        controller_config=config,
+        rate_hz=rate,
+        segments=checked,
+        guard=guard,
+        success=success_values,
+        disturbances=list(disturbances),
+    )
+
+
+def load_mission(path: str | Path) -> Mission:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as err:
+        raise MissionError(f"{p}: cannot read: {err.strerror}") from None
+    return parse_mission(text, str(p))

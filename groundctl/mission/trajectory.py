@@ -1,0 +1,150 @@
+"""Trajectory segments → one continuous reference (position, velocity, acceleration, yaw).
+
+Each segment starts where the previous one ended, so the reference never jumps:
+point-to-point moves (takeoff, go-to, line, land) follow a minimum-jerk (quintic)
+profile, whose peak speed is 1.875 × the mean; periodic paths (circle, figure-8, helix)
+spin their phase up over ``ramp`` seconds so velocity starts from zero.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundctl.control.types import Reference, Vec
+
+MIN_JERK_PEAK = 1.875
+"""Peak speed of a quintic rest-to-rest move over its mean speed."""
+
+
+def min_jerk(s: float) -> tuple[float, float, float]:
+    """Quintic rest-to-rest profile on ``s ∈ [0, 1]``: value, first and second derivative."""
+    s = min(max(s, 0.0), 1.0)
+    return (
+        10 * s**3 - 15 * s**4 + 6 * s**5,
+        30 * s**2 - 60 * s**3 + 30 * s**4,
+        60 * s - 180 * s**2 + 120 * s**3,
+    )
+
+
+@dataclass(frozen=True)
+class Move:
+    """Rest-to-rest from ``start`` to ``end`` (NED) in ``duration`` s."""
+
+    start: Vec
+    end: Vec
+    duration: float
+    yaw: float = 0.0
+
+    def at(self, t: float) -> Reference:
+        if self.duration <= 0:
+            return Reference(self.end.copy(), yaw=self.yaw)
+        s, ds, dds = min_jerk(t / self.duration)
+        delta = self.end - self.start
+        return Reference(
+            self.start + s * delta,
+            delta * ds / self.duration,
+            delta * dds / self.duration**2,
+            self.yaw,
+        )
+
+    @classmethod
+    def at_speed(cls, start: Vec, end: Vec, speed: float, yaw: float = 0.0) -> Move:
+        """A move whose peak speed is ``speed`` m/s."""
+        distance = float(np.linalg.norm(end - start))
+        return cls(start, end, MIN_JERK_PEAK * distance / speed if distance > 0 else 0.0, yaw)
+
+
+@dataclass(frozen=True)
+class Hold:
+    point: Vec
+    duration: float
+    yaw: float = 0.0
+
+    def at(self, t: float) -> Reference:
+        return Reference(self.point.copy(), yaw=self.yaw)
+
+
+@dataclass(frozen=True)
+class Periodic:
+    """A closed horizontal path (plus an optional climb) through the start point.
+
+    ``shape``: ``circle`` (radius ``size``) or ``figure8`` (lemniscate of Gerono,
+    half-width ``size``), ``rate`` rad/s of phase between a linear spin-up and
+    spin-down of ``ramp`` s each, ``laps`` times around, climbing at ``climb`` m/s
+    (NED: negative is up).
+    """
+
+    shape: str
+    start: Vec
+    size: float
+    rate: float
+    laps: float
+    ramp: float = 1.0
+    climb: float = 0.0
+    yaw: float = 0.0
+
+    @property
+    def duration(self) -> float:
+        # the phase spins up over the first ``ramp`` s and down over the last
+        return 2 * math.pi * self.laps / self.rate + self.ramp
+
+    def _phase(self, t: float) -> tuple[float, float, float]:
+        rate, ramp, end = self.rate, self.ramp, self.duration
+        if ramp > 0 and t < ramp:
+            return rate * t * t / (2 * ramp), rate * t / ramp, rate / ramp
+        if ramp > 0 and t > end - ramp:
+            left = end - t
+            total = rate * (end - ramp)
+            return total - rate * left * left / (2 * ramp), rate * left / ramp, -rate / ramp
+        return rate * (t - ramp / 2), rate, 0.0
+
+    def at(self, t: float) -> Reference:
+        t = min(max(t, 0.0), self.duration)
+        phi, dphi, ddphi = self._phase(t)
+        r = self.size
+        if self.shape == "circle":  # centred so that phase 0 is the start point
+            p = np.array([r * (math.cos(phi) - 1), r * math.sin(phi), 0.0])
+            dp = np.array([-r * math.sin(phi), r * math.cos(phi), 0.0])
+            ddp = np.array([-r * math.cos(phi), -r * math.sin(phi), 0.0])
+        else:  # Gerono: x = A sin φ, y = (A/2) sin 2φ
+            p = np.array([r * math.sin(phi), r / 2 * math.sin(2 * phi), 0.0])
+            dp = np.array([r * math.cos(phi), r * math.cos(2 * phi), 0.0])
+            ddp = np.array([-r * math.sin(phi), -2 * r * math.sin(2 * phi), 0.0])
+        velocity = dp * dphi
+        acceleration = ddp * dphi**2 + dp * ddphi
+        p[2] = self.climb * t
+        velocity[2] = self.climb
+        return Reference(self.start + p, velocity, acceleration, self.yaw)
+
+    def peak_acceleration(self) -> float:
+        """Horizontal acceleration at full rate (m/s²), for feasibility checks."""
+        peak = 1.0 if self.shape == "circle" else math.sqrt(5.0)
+        return self.size * self.rate**2 * peak
+
+
+Segment = Move | Hold | Periodic
+
+
+class Trajectory:
+    """Segments back to back; ``at(t)`` past the end holds the final point."""
+
+    def __init__(self, segments: list[Segment]) -> None:
+        if not segments:
+            raise ValueError("a trajectory needs at least one segment")
+        self.segments = segments
+        self.starts = np.cumsum([0.0] + [s.duration for s in segments[:-1]])
+        self.duration = float(self.starts[-1] + segments[-1].duration)
+
+    def at(self, t: float) -> Reference:
+        index = int(np.searchsorted(self.starts, t, side="right")) - 1
+        index = min(max(index, 0), len(self.segments) - 1)
+        segment = self.segments[index]
+        return segment.at(min(t - float(self.starts[index]), segment.duration))
+
+    def segment_at(self, t: float) -> int:
+        return min(
+            max(int(np.searchsorted(self.starts, t, side="right")) - 1, 0), len(self.segments) - 1
+        )

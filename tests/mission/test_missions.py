@@ -1,0 +1,115 @@
+"""Mission files: validation with file, line and field; continuous trajectories; the
+shipped circle flown in the lockstep sim."""
+
+import math
+
+import numpy as np
+import pytest
+
+from groundctl.control.registry import make_controller
+from groundctl.mission.schema import MissionError, load_mission, parse_mission
+from groundctl.mission.trajectory import MIN_JERK_PEAK, Move
+from sim_bridge.dynamics.vehicle import PRESETS
+from sim_bridge.sim import Simulation, SimulationConfig
+
+GOOD = """
+[mission]
+name = "t"
+[controller]
+name = "cfo-mcpcc"
+[[segment]]
+type = "takeoff"
+altitude = 1.0
+[[segment]]
+type = "circle"
+radius = 1.0
+speed = 0.5
+"""
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[mission\nname = 1", r"m\.toml: not valid TOML"),
+        (
+            GOOD.replace('name = "t"', 'name = "t"\ncolour = "red"'),
+            r"m\.toml:4: mission\.colour: unknown field",
+        ),
+        (
+            GOOD.replace('"cfo-mcpcc"', '"lqr"'),
+            r"m\.toml:5: controller\.name: unknown controller 'lqr'",
+        ),
+        (
+            GOOD.replace("speed = 0.5", "speed = 4.0"),
+            r"m\.toml:12: segment\.speed: infeasible speed 4 m/s: needs 16\.0",
+        ),
+        (
+            GOOD.replace("speed = 0.5", "speed = 9.0"),
+            r"segment\.speed: infeasible speed 9 m/s \(at most 5\)",
+        ),
+        (
+            GOOD.replace("altitude = 1.0", "altitude = -1.0"),
+            r"m\.toml:8: segment\.altitude: must be > 0",
+        ),
+        (
+            GOOD.replace('type = "circle"', 'type = "spiral"'),
+            r"m\.toml:10: segment\.type: unknown segment type 'spiral'",
+        ),
+        (GOOD.replace("radius = 1.0", ""), r"segment\.type: circle needs 'radius'"),
+        (GOOD + "[controller.gains]\nk_v = 6\nbogus = 1\n", r"controller\.gains: .*bogus"),
+        ("[mission]\nname = 'x'\n", r"a mission needs at least one \[\[segment\]\]"),
+    ],
+)
+def test_bad_missions_name_file_line_and_field(text, message):
+    with pytest.raises(MissionError, match=message):
+        parse_mission(text, "m.toml")
+
+
+def test_missing_file_is_a_clear_error(tmp_path):
+    with pytest.raises(MissionError, match="cannot read"):
+        load_mission(tmp_path / "nope.toml")
+
+
+def test_min_jerk_move_reaches_its_peak_speed_and_rests_at_the_ends():
+    move = Move.at_speed(np.zeros(3), np.array([3.0, 4.0, 0.0]), 1.0)
+    assert move.duration == pytest.approx(MIN_JERK_PEAK * 5.0)
+    speeds = [np.linalg.norm(move.at(t).velocity) for t in np.linspace(0, move.duration, 501)]
+    assert max(speeds) == pytest.approx(1.0, rel=1e-4)
+    assert speeds[0] == speeds[-1] == 0.0
+
+
+def test_shipped_circle_is_continuous_and_round():
+    mission = load_mission("missions/circle.toml")
+    trajectory = mission.trajectory()
+    times = np.arange(0.0, trajectory.duration, 0.002)
+    refs = [trajectory.at(t) for t in times]
+    p = np.array([r.position for r in refs])
+    v = np.array([r.velocity for r in refs])
+    assert np.abs(np.diff(p, axis=0)).max() < 0.002  # no position jumps (≤ 1 m/s × 2 ms)
+    assert np.abs(np.diff(v, axis=0)).max() < 0.01  # no velocity jumps
+    np.testing.assert_allclose(np.gradient(p, times, axis=0)[5:-5], v[5:-5], atol=2e-3)
+    circling = [r.position for t, r in zip(times, refs, strict=True) if 6.0 < t < 25.0]
+    centre = np.array([-1.0, 0.0, -1.0])
+    radii = np.linalg.norm(np.array(circling) - centre, axis=1)
+    np.testing.assert_allclose(radii, 1.0, atol=1e-9)
+    np.testing.assert_allclose(p[-1], [0.0, 0.0, 0.0], atol=1e-9)  # back on the ground
+
+
+def test_shipped_circle_flies_in_the_lockstep_sim():
+    mission = load_mission("missions/circle.toml")
+    trajectory = mission.trajectory()
+    vehicle = PRESETS["standard"]
+    controller = make_controller(
+        mission.controller, vehicle.known_model(), config=mission.controller_config
+    )
+    sim = Simulation(SimulationConfig(vehicle=vehicle))
+    log = sim.fly(
+        controller, trajectory.at, trajectory.duration, controller_name=mission.controller
+    )
+    ref = np.array([trajectory.at(t).position for t in log.t_outer])
+    error = np.linalg.norm(log.position[::5] - ref, axis=1)
+    circling = (log.t_outer > 6.0) & (log.t_outer < 25.0)
+    rmse = math.sqrt(float(np.mean(error[circling] ** 2)))
+    assert rmse < mission.success["max_rmse_m"] / 5
+    assert not log.landed[(log.t > 3.0) & (log.t < 30.0)].any()
+    assert abs(log.position[-1, 2]) < 0.05  # back at the ground (touching down is the runtime's)
