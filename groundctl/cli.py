@@ -59,6 +59,39 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fly(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from groundctl.mission.schema import MissionError, load_mission
+    from groundctl.runtime.session import fly_command
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 2
+    controllers = args.controllers or [mission.controller]
+    results = fly_command(
+        mission, args.sim, args.connect, args.mocap, Path(args.log_dir), controllers
+    )
+    print(f"{mission.name}: {mission.description}")
+    nan = float("nan")
+    print(
+        f"{'controller':<12} {'RMSE m':>8} {'max |e| x,y,z m':>22} {'late p50/p99 ms':>16}  result"
+    )
+    for r in results:
+        m = r.metrics
+        peak = ", ".join(f"{v:.3f}" for v in m.get("max_err_m", []))
+        late = f"{m.get('loop_late_p50_ms', nan):.2f} / {m.get('loop_late_p99_ms', nan):.2f}"
+        rmse = m.get("rmse_m", nan)
+        print(f"{m.get('controller', '?'):<12} {rmse:8.4f} {peak:>22} {late:>16}  {r.reason}")
+        print(f"{'':<12} log: {r.folder}")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as out:
+            json.dump([r.metrics for r in results], out, indent=2)
+    return 0 if all(r.completed for r in results) else 1
+
+
 def _demo(args: argparse.Namespace) -> int:
     from groundctl.bench.design_model import STEADY_WIND, circle, fly_design_model
 
@@ -114,6 +147,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     bench.set_defaults(run=_bench)
+
+    fly = commands.add_parser("fly", help="fly a mission offboard (on sim-bridge with --sim)")
+    fly.add_argument("mission", help="a mission file, e.g. missions/circle.toml")
+    fly.add_argument("--sim", action="store_true", help="start sim-bridge in loopback and fly it")
+    fly.add_argument(
+        "--connect", default="udpin://127.0.0.1:14540", metavar="URL",
+        help="MAVSDK URL of the vehicle (default: udpin://127.0.0.1:14540)",
+    )  # fmt: skip
+    fly.add_argument(
+        "--mocap", default="natnet://127.0.0.1", metavar="URL",
+        help="natnet://, optitrack://, vicon://, qualisys:// or vrpn://HOST",
+    )  # fmt: skip
+    fly.add_argument(
+        "--controllers", type=_controller_list, default=None,
+        help="comma-separated controllers, one flight each (default: the mission's)",
+    )  # fmt: skip
+    fly.add_argument("--log-dir", default="logs", help="where flight folders go (default: logs)")
+    fly.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
+    fly.set_defaults(run=_fly)
 
     demo = commands.add_parser("demo", help="fly every controller on the design model")
     demo.add_argument(

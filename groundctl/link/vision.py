@@ -46,11 +46,13 @@ class VisionForwarder:
         position_sigma: float = 0.005,
         angle_sigma: float = 0.01,
     ) -> None:
-        from mavsdk.asyncio.plugins.mocap import MocapAsync
+        from mavsdk.plugins.mocap import Mocap
 
         if not rate_hz >= 30.0:
             raise ValueError(f"PX4 needs external vision at >= 30 Hz, got {rate_hz!r}")
-        self.mocap = MocapAsync(system)
+        # MAVSDK's send is a non-blocking call into its C core; the asyncio wrapper's
+        # thread-pool hop added tens of ms, so call it directly.
+        self.mocap = Mocap(system._system)
         self.source = source
         self.rate_hz = rate_hz
         self.stale_after = stale_after
@@ -99,7 +101,7 @@ class VisionForwarder:
             Covariance(self._covariance()),
             self.reset_counter,
         )
-        await self.mocap.set_vision_position_estimate(estimate)
+        self.mocap.set_vision_position_estimate(estimate)
         assert self.stats.latency is not None
         self.stats.latency.append(time.monotonic() - sample.received)
         self.stats.sent += 1

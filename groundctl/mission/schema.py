@@ -52,8 +52,9 @@ class GuardLimits:
     mocap_timeout: float = 0.2
     """s without a good mocap sample before the guard holds."""
     mocap_rate_window: tuple[float, float] = (60.0, 1000.0)
-    late_loop: float = 0.05
-    """s a control tick may be late before the guard holds."""
+    late_loop: float = 0.2
+    """s a control tick may be late before the guard holds (this VM stalls ~20–150 ms now
+    and then; PX4's own offboard-loss timeout is 1 s)."""
     land_after_hold: float = 2.0
     """s in hold before the guard lands."""
 

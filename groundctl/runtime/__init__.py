@@ -1,0 +1,1 @@
+"""The offboard runtime: control loop, guard, flight (DESIGN 6)."""
