@@ -136,8 +136,10 @@ class PoseTracker:
                 self.last_frame = frame
             self.received += 1
             self.arrivals.append(now)
-            if valid:
-                velocity = self.velocity.update(now, position)
+            if valid:  # difference on the source's clock when it has one: arrival times
+                # bunch up after a network or scheduling stall, exposure times do not
+                clock = now if source_time is None else source_time
+                velocity = self.velocity.update(clock, position)
             else:
                 self.lost += 1
                 velocity = self.velocity.velocity.copy()

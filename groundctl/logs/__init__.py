@@ -1,0 +1,1 @@
+"""Flight logs and metrics (DESIGN 6)."""
