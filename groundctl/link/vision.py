@@ -116,7 +116,11 @@ class VisionForwarder:
         while True:
             sample = self.source.latest()
             now = time.monotonic()
-            fresh = sample is not None and sample.received > last_received
+            # forward a sample that arrived after this period began: one that waited for
+            # the period boundary would be up to a frame interval old when sent
+            fresh = sample is not None and sample.received > max(
+                last_received, last_sent + period * 0.95 - 0.002
+            )
             if fresh and now - last_sent >= period * 0.95:
                 assert sample is not None
                 last_received = sample.received
