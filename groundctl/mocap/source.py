@@ -20,6 +20,9 @@ import numpy as np
 
 from groundctl.control.types import ConfigError, Vec
 
+MAX_RANGE = 1.0e4
+"""m: a position farther than this from the origin is a corrupt frame, not a pose."""
+
 
 @dataclass(frozen=True)
 class PoseSample:
@@ -128,7 +131,8 @@ class PoseTracker:
     ) -> PoseSample:
         now = time.monotonic() if received is None else received
         finite = bool(np.all(np.isfinite(position)) and np.all(np.isfinite(attitude)))
-        valid = valid and finite
+        plausible = finite and bool(np.all(np.abs(position) < MAX_RANGE))
+        valid = valid and plausible
         with self.lock:
             if frame is not None and self.last_frame is not None and frame > self.last_frame + 1:
                 self.dropouts += frame - self.last_frame - 1
