@@ -126,6 +126,8 @@ async def fly(
                 break
             assert sample is not None
             reference: Reference = trajectory.at(t)
+            if hasattr(controller, "in_air"):  # PX4-PID's hover-thrust estimator gate
+                controller.in_air = t > 1.0 and float(sample.position[2]) < -0.1
             state = VehicleState(sample.position, sample.velocity, sample.attitude)
             tick = time.perf_counter_ns()
             out = controller.step(dt, state, reference)

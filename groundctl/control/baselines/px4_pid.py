@@ -198,6 +198,9 @@ class PX4PIDPositionController:
         self.prev_thrust_up = 0.0
         self.acc_sp = np.zeros(3)
         self.f_hat = np.full(3, np.nan)
+        self.in_air = True
+        """PX4's land detector as the runtime knows it: the hover-thrust estimator only
+        learns in the air (on the ground the thrust holds nothing up)."""
 
     def reset(self, state: VehicleState, reference: Reference) -> None:
         self.vel_int = np.zeros(3)
@@ -214,9 +217,9 @@ class PX4PIDPositionController:
         does, shifting the vertical integrator so the thrust output does not jump.
 
         PX4 also gates the estimator on its land detector; this controller cannot see
-        ground contact, so the runtime must only step it in the air."""
+        ground contact, so the runtime sets :attr:`in_air`."""
         cfg, v = self.config, state.velocity
-        commanded = self.prev_thrust_up > 0.0
+        commanded = self.prev_thrust_up > 0.0 and self.in_air
         slow = math.hypot(v[0], v[1]) < cfg.hte_vxy_thr and abs(v[2]) < cfg.hte_vz_thr
         if not (cfg.hover_thrust_estimator and commanded and slow):
             return
