@@ -44,25 +44,22 @@ class Bridge:
     def output(self) -> str:
         return self.log.read_text(errors="replace")
 
-    def gcs(self) -> Any:
-        """A pymavlink ground station on the GCS link (sysid 255, like QGC)."""
+    def _client(self, port: int, system: int) -> Any:
         conn = mavutil.mavlink_connection(
-            f"udpin:127.0.0.1:{self.gcs_port}", source_system=255, source_component=190,
+            f"udpin:127.0.0.1:{port}", source_system=system, source_component=190,
             dialect="common",
         )  # fmt: skip
         if conn.wait_heartbeat(timeout=60) is None:
             raise AssertionError(f"no heartbeat from sim-bridge:\n{self.output()}")
         return conn
 
+    def gcs(self) -> Any:
+        """A pymavlink ground station on the GCS link (sysid 255, like QGC)."""
+        return self._client(self.gcs_port, 255)
+
     def api(self) -> Any:
         """A pymavlink client on the API link instead of MAVSDK."""
-        conn = mavutil.mavlink_connection(
-            f"udpin:127.0.0.1:{self.api_port}", source_system=245, source_component=190,
-            dialect="common",
-        )  # fmt: skip
-        if conn.wait_heartbeat(timeout=60) is None:
-            raise AssertionError(f"no heartbeat from sim-bridge:\n{self.output()}")
-        return conn
+        return self._client(self.api_port, 245)
 
 
 @pytest.fixture
