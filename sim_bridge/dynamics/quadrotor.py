@@ -21,13 +21,14 @@ from typing import NamedTuple
 import numpy as np
 
 from groundctl.control.jit import compiled
-from groundctl.control.rotations import rotation_from_quat
+from groundctl.control.rotations import euler_from_quat, rotation_from_quat
 from groundctl.control.types import G, Vec
 
 POS, VEL, QUAT, RATE, ROTOR, LOAD_POS, LOAD_VEL = 0, 3, 6, 10, 13, 17, 20
 STATE_SIZE = 23
 
 _rotation = compiled(rotation_from_quat)
+_euler = compiled(euler_from_quat)
 
 CABLE_STIFFNESS = 400.0
 """Baumgarte ω² (1/s²) pulling the cable length back to ``L`` between projections."""
@@ -286,8 +287,7 @@ def _resolve_ground(x: Vec, af: Airframe, landed: bool) -> tuple[bool, float]:
     if not landed and x[VEL + 2] < 0.0:
         return False, 0.0
     impact = 0.0 if landed else math.sqrt(x[VEL] ** 2 + x[VEL + 1] ** 2 + x[VEL + 2] ** 2)
-    q = x[QUAT : QUAT + 4]
-    yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+    _, _, yaw = _euler(x[QUAT : QUAT + 4])
     x[QUAT] = math.cos(yaw / 2)
     x[QUAT + 1] = 0.0
     x[QUAT + 2] = 0.0

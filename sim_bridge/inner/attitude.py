@@ -27,7 +27,12 @@ from groundctl.control.observers import (
     ieso_estimate,
     ieso_update,
 )
-from groundctl.control.rotations import euler_from_quat
+from groundctl.control.rotations import (
+    euler_from_quat,
+    quat_conjugate,
+    quat_multiply,
+    rotation_from_quat,
+)
 from groundctl.control.types import ConfigError, Vec
 from sim_bridge.dynamics.vehicle import Vehicle
 from sim_bridge.inner.mixer import MIX_SIGNS, mix
@@ -186,24 +191,6 @@ def _wrap(angle: float) -> float:
 _wrap_c = compiled(_wrap)
 
 
-def _qmul(a: Vec, b: Vec) -> Vec:
-    out = np.empty(4)
-    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
-    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
-    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
-    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
-    return out
-
-
-def _qconj(q: Vec) -> Vec:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
-
-
-def _zaxis(q: Vec) -> Vec:
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
-
-
 def _quat_between(src: Vec, dst: Vec) -> Vec:
     """Shortest rotation taking ``src`` to ``dst`` (PX4's ``Quatf(v1, v2)``)."""
     cr = np.array(
@@ -223,15 +210,16 @@ def _quat_between(src: Vec, dst: Vec) -> Vec:
     return q / math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
 
 
-_qmul_c, _qconj_c, _zaxis_c = compiled(_qmul), compiled(_qconj), compiled(_zaxis)
+_qmul_c, _qconj_c = compiled(quat_multiply), compiled(quat_conjugate)
+_rotation = compiled(rotation_from_quat)
 _quat_between_c = compiled(_quat_between)
 
 
 def px4_rate_setpoint(g: Vec, q: Vec, qd: Vec) -> Vec:
     """PX4's AttitudeControl::update without the reference model (MC_REF_FF off): tilt
     first, yaw weighted by MC_YAW_WEIGHT, P on the quaternion error, rate limits."""
-    e_z = _zaxis_c(q)
-    e_z_d = _zaxis_c(qd)
+    e_z = _rotation(q)[:, 2]
+    e_z_d = _rotation(qd)[:, 2]
     qd_red = _qmul_c(_quat_between_c(e_z, e_z_d), q)
     dyaw = _qmul_c(_qconj_c(qd_red), qd)
     if dyaw[0] < 0.0:

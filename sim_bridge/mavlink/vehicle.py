@@ -20,7 +20,12 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from groundctl.control.baselines.px4_pid import PX4PIDConfig
 from groundctl.control.registry import make_controller
-from groundctl.control.rotations import euler_from_quat, quat_from_euler, rotation_from_quat
+from groundctl.control.rotations import (
+    euler_from_quat,
+    quat_from_euler,
+    quat_multiply,
+    rotation_from_quat,
+)
 from groundctl.control.types import ConfigError, G, OutputLimits, Reference, VehicleState
 from sim_bridge.inner.attitude import InnerLoopConfig, PX4AttitudeGains, inner_gains
 from sim_bridge.mavlink import modes
@@ -453,16 +458,7 @@ class PX4Vehicle:
             if self.rate_attitude is None:
                 self.rate_attitude = self.sim.x[6:10].copy()
             w = target.body_rates * TICK / 2
-            q = self.rate_attitude
-            dq = np.array([1.0, w[0], w[1], w[2]])
-            q = np.array(
-                [
-                    q[0] * dq[0] - q[1] * dq[1] - q[2] * dq[2] - q[3] * dq[3],
-                    q[0] * dq[1] + q[1] * dq[0] + q[2] * dq[3] - q[3] * dq[2],
-                    q[0] * dq[2] - q[1] * dq[3] + q[2] * dq[0] + q[3] * dq[1],
-                    q[0] * dq[3] + q[1] * dq[2] - q[2] * dq[1] + q[3] * dq[0],
-                ]
-            )
+            q = quat_multiply(self.rate_attitude, np.array([1.0, w[0], w[1], w[2]]))
             self.rate_attitude = q / np.linalg.norm(q)
             return Setpoint(self.rate_attitude.copy(), target.thrust, target.body_rates.copy())
         self.rate_attitude = None
