@@ -519,6 +519,11 @@ class PX4Vehicle:
         self.last_setpoint = setpoint
         self.sim.send(setpoint)
 
+    def wall_time_of_sim(self) -> float:
+        """The monotonic wall time the current sim instant stands for: after a stall the
+        sim catches up, and a pose computed late must still carry its own time."""
+        return self.wall_start + (self.sim.time - self.sim_start) / self.options.speed
+
     def advance_to(self, t_end: float) -> None:
         """Run the simulation to ``t_end`` in slices, handling the wire between them."""
         while self.sim.time + SLICE / 2 < t_end:
@@ -530,7 +535,9 @@ class PX4Vehicle:
             self.sim.advance(SLICE)
             self.acceleration = (self.sim.origin_velocity() - velocity) / SLICE
             if self.mocap is not None:
-                self.mocap.publish(self.sim.origin_position(), self.sim.x[6:10])
+                self.mocap.publish(
+                    self.sim.origin_position(), self.sim.x[6:10], self.wall_time_of_sim()
+                )
             self._send_streams()
 
     # -- the wire ----------------------------------------------------------------------
@@ -1076,7 +1083,7 @@ class PX4Vehicle:
         self.wall_start = time.monotonic()
         self.sim_start = self.sim.time
         if self.mocap is not None:
-            self.mocap.publish(self.sim.origin_position(), self.sim.x[6:10])
+            self.mocap.publish(self.sim.origin_position(), self.sim.x[6:10], self.wall_start)
             self.mocap.start()
         next_status = self.wall_start + 1.0
         speed = self.options.speed

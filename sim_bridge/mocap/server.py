@@ -93,6 +93,10 @@ class MocapServerStats:
     malformed: int = 0
 
 
+STATIC_AFTER = 0.5
+"""s: a published pose this old is a still scene, not a lagging vehicle."""
+
+
 class NatNetServer:
     """Serves the newest published pose; :meth:`publish` is called by the vehicle."""
 
@@ -133,17 +137,20 @@ class NatNetServer:
         return math.inf if rate <= 0 else now + float(self.rng.exponential(1.0 / rate))
 
     # -- vehicle side ------------------------------------------------------------------
-    def publish(self, position: Vec, attitude: Vec) -> None:
-        """The vehicle's true body-origin pose now (NED, quaternion FRD → NED)."""
+    def publish(self, position: Vec, attitude: Vec, stamp: float | None = None) -> None:
+        """The vehicle's true body-origin pose (NED, quaternion FRD → NED) at monotonic
+        time ``stamp`` (default now)."""
         with self.lock:
-            self.history.append((time.monotonic(), position.copy(), attitude.copy()))
+            at = time.monotonic() if stamp is None else stamp
+            self.history.append((at, position.copy(), attitude.copy()))
 
-    def _pose_at(self, t: float) -> tuple[Vec, Vec] | None:
+    def _pose_at(self, t: float) -> tuple[float, Vec, Vec] | None:
+        """The newest pose stamped at or before ``t`` (the oldest kept if none is)."""
         with self.lock:
             chosen = None
-            for stamp, position, attitude in reversed(self.history):
-                chosen = (position, attitude)
-                if stamp <= t:
+            for entry in reversed(self.history):
+                chosen = entry
+                if entry[0] <= t:
                     break
             return chosen
 
@@ -203,7 +210,7 @@ class NatNetServer:
         pose = self._pose_at(now - opts.latency)
         if pose is None:
             return None
-        position, attitude = pose
+        stamp, position, attitude = pose
         noisy = position + opts.position_noise * self.rng.standard_normal(3)
         angle = math.radians(opts.attitude_noise_deg) * self.rng.standard_normal(3)
         small = np.array([1.0, angle[0] / 2, angle[1] / 2, angle[2] / 2])
@@ -217,8 +224,14 @@ class NatNetServer:
         if not tracked:
             self.stats.frames_occluded += 1
         self.frame_number += 1
-        ticks = int((now - self.started) * 1e6)
-        exposure = ticks - int(opts.latency * 1e6)
+        # The frame's time is its pose's (mid-exposure): when the vehicle lags (a
+        # scheduling stall), a frame repeats an older pose with that pose's time, and
+        # clients differencing positions on it still get true velocities. The latency
+        # fields (transmit − exposure) then show the lag. A pose older than
+        # STATIC_AFTER is a scene nobody moves: the cameras see it as it is now.
+        seen = now - opts.latency
+        exposure = int(((stamp if seen - stamp < STATIC_AFTER else seen) - self.started) * 1e6)
+        ticks = max(int((now - self.started) * 1e6), exposure + 1000)
         body = natnet.RigidBodyPose(
             opts.body_id,
             (float(p[0]), float(p[1]), float(p[2])),
@@ -227,7 +240,7 @@ class NatNetServer:
             tracked,
         )
         frame = natnet.Frame(
-            self.frame_number, (body,), now - self.started, exposure, ticks - 1000, ticks
+            self.frame_number, (body,), exposure / 1e6, exposure, ticks - 1000, ticks
         )
         return natnet.encode_frame(frame)
 

@@ -59,7 +59,9 @@ def test_motioncapture_and_our_client_read_the_same_stream(start_bridge):
         assert max(abs(roll), abs(pitch), abs(yaw)) < math.radians(0.5)
     assert our_rate == pytest.approx(120.0, rel=0.05)
     assert lib_rate == pytest.approx(120.0, rel=0.05)
-    assert ours.latest().latency == pytest.approx(0.005, abs=1e-4)  # NatNet's own fields
+    # NatNet's own fields: the configured 5 ms plus the age of the newest simulated pose
+    # (the vehicle publishes every 2 ms; more if it is catching up after a stall)
+    assert 0.005 - 1e-6 <= ours.latest().latency < 0.005 + 0.02
 
 
 def test_forwarded_mocap_is_the_vehicles_position_when_vision_is_enabled(start_bridge):
