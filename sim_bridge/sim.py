@@ -399,7 +399,8 @@ class Simulation:
         if self.airframe.load_mass > 0.0 and not had_load:
             self._hang_load()
 
-    def _apply(self, event: Event) -> None:
+    def apply(self, event: Event) -> None:
+        """Apply a disturbance event now (scheduled ones come through here too)."""
         if isinstance(event, AddWind):
             self._add_wind(event.source)
         elif isinstance(event, RemoveWind):
@@ -493,7 +494,7 @@ class Simulation:
         end = self.step_index + round(duration / self.dt_inner)
         while self.step_index < end:
             while self.events and self._step_of(self.events[0][0]) <= self.step_index:
-                self._apply(self.events.pop(0)[1])
+                self.apply(self.events.pop(0)[1])
             while self._pending and self._step_of(self._pending[0][0]) <= self.step_index:
                 self.setpoint = self._pending.pop(0)[1]
             stop = end

@@ -82,6 +82,20 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     _p("MC_YAWRATE_I", REAL32, 0.1, 0.0, 1.0, "PX4 inner loop: yaw rate I"),
     _p("MC_YAWRATE_D", REAL32, 0.0, 0.0, 0.01, "PX4 inner loop: yaw rate D"),
     _p("SIM_INNER_LOOP", INT32, 0, 0, 2, "inner loop: 0 CFO-MCPCC, 1 IESO-MCPCC, 2 PX4 PID"),
+    # Live disturbances (the simulator's, as PX4 SITL's SIM_* are): a mission's
+    # disturbance schedule and the console's wind panel set these.
+    _p("SIM_MOCAP_ON", INT32, 1, 0, 1, "mocap: 1 streams NatNet frames, 0 stops (camera loss)"),
+    _p("SIM_WIND_N", REAL32, 0.0, -20.0, 20.0, "disturbance: constant wind north, m/s"),
+    _p("SIM_WIND_E", REAL32, 0.0, -20.0, 20.0, "disturbance: constant wind east, m/s"),
+    _p("SIM_WIND_D", REAL32, 0.0, -5.0, 5.0, "disturbance: constant wind down, m/s"),
+    _p("SIM_TURB_W20", REAL32, 0.0, 0.0, 30.0, "disturbance: Dryden wind at 20 ft, m/s"),
+    _p("SIM_FAN_SPD", REAL32, 0.0, 0.0, 15.0, "disturbance: fan 1 m on -x, m/s at the vehicle"),
+    _p("SIM_PLD_MASS", REAL32, 0.0, 0.0, 2.0, "disturbance: slung payload, kg (0 none)"),
+    _p("SIM_PLD_LEN", REAL32, 0.15, 0.01, 2.0, "disturbance: slung payload cable, m"),
+    *(
+        _p(f"SIM_MOT{n}_EFF", REAL32, 1.0, 0.0, 1.0, f"disturbance: motor {n} efficiency")
+        for n in (1, 2, 3, 4)
+    ),
     *(
         spec
         for axis, _ in AXES
@@ -99,6 +113,12 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 PARAM_BY_NAME = {p.name: p for p in PX4_PARAMS}
+
+DISTURBANCE_PARAMS = tuple(
+    p.name
+    for p in PX4_PARAMS
+    if p.name.startswith("SIM_") and p.name not in ("SIM_INNER_LOOP", "SIM_MOCAP_ON")
+)
 
 
 class ParamTable:

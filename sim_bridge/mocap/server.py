@@ -108,6 +108,8 @@ class NatNetServer:
         self.clients: set[tuple[str, int]] = set()
         self.lock = threading.Lock()
         self.running = False
+        self.streaming = True
+        """False: frames stop (as when Motive stops streaming); commands still answer."""
         self.started = time.monotonic() - 1.0  # timestamps stay positive after latency
         self.last_error = ""
         self.command = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -264,6 +266,8 @@ class NatNetServer:
             deadline += period
             if now - deadline > 0.5:  # fell far behind (suspended): do not catch up
                 deadline = now + period
+            if not self.streaming:
+                continue
             try:
                 if self.rng.random() < opts.drop_probability:
                     self.stats.frames_dropped += 1
