@@ -7,6 +7,7 @@ import dataclasses
 import json
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from groundctl.control.registry import CONTROLLERS
 from groundctl.control.types import ConfigError
@@ -59,6 +60,28 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def format_flight_table(results: list[Any]) -> str:
+    """The metrics table ``groundctl fly`` prints: one row per flight."""
+    nan = float("nan")
+    lines = [
+        f"{'controller':<11} {'RMSE m':>7} {'MAE x,y,z m':>20} {'max |e| x,y,z m':>20} "
+        f"{'late p50/p99 ms':>15} {'mocap Hz':>8}  result"
+    ]
+    for r in results:
+        m = r.metrics
+        mae = ",".join(f"{v:.3f}" for v in m.get("mae_m", [nan] * 3))
+        peak = ",".join(f"{v:.3f}" for v in m.get("max_err_m", [nan] * 3))
+        late = f"{m.get('loop_late_p50_ms', nan):.1f} / {m.get('loop_late_p99_ms', nan):.1f}"
+        outcome = r.reason if r.completed else f"LOST: {r.reason}"
+        if r.completed and "success" in m:
+            outcome += "" if m["success"] else " (missed the success criteria)"
+        lines.append(
+            f"{m.get('controller', '?'):<11} {m.get('rmse_m', nan):7.4f} {mae:>20} {peak:>20} "
+            f"{late:>15} {m.get('mocap_rate_hz', nan):8.1f}  {outcome}"
+        )
+    return "\n".join(lines)
+
+
 def _fly(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -70,26 +93,26 @@ def _fly(args: argparse.Namespace) -> int:
     except MissionError as err:
         print(f"groundctl: {err}", file=sys.stderr)
         return 2
-    controllers = args.controllers or [mission.controller]
-    results = fly_command(
-        mission, args.sim, args.connect, args.mocap, Path(args.log_dir), controllers
-    )
+    controllers = args.controllers or ([args.controller] if args.controller else None)
+    controllers = controllers or [mission.controller]
+    try:
+        results = fly_command(
+            mission, args.sim, args.connect, args.mocap, Path(args.log_dir), controllers,
+            args.position_source,
+        )  # fmt: skip
+    except (ConnectionError, RuntimeError, OSError) as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 1
     print(f"{mission.name}: {mission.description}")
-    nan = float("nan")
-    print(
-        f"{'controller':<12} {'RMSE m':>8} {'max |e| x,y,z m':>22} {'late p50/p99 ms':>16}  result"
-    )
+    window = mission.tracking_window()
+    print(f"tracking scored over t = {window[0]:.1f}..{window[1]:.1f} s of mission time")
+    print(format_flight_table(results))
     for r in results:
-        m = r.metrics
-        peak = ", ".join(f"{v:.3f}" for v in m.get("max_err_m", []))
-        late = f"{m.get('loop_late_p50_ms', nan):.2f} / {m.get('loop_late_p99_ms', nan):.2f}"
-        rmse = m.get("rmse_m", nan)
-        print(f"{m.get('controller', '?'):<12} {rmse:8.4f} {peak:>22} {late:>16}  {r.reason}")
-        print(f"{'':<12} log: {r.folder}")
+        print(f"  {r.metrics.get('controller', '?')}: {r.folder}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as out:
             json.dump([r.metrics for r in results], out, indent=2)
-    return 0 if all(r.completed for r in results) else 1
+    return 0 if results and all(r.completed for r in results) else 1
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -160,8 +183,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="natnet://, optitrack://, vicon://, qualisys:// or vrpn://HOST",
     )  # fmt: skip
     fly.add_argument(
+        "--controller", choices=list(CONTROLLERS), default=None, metavar="NAME",
+        help=f"fly this controller instead of the mission's ({everyone})",
+    )  # fmt: skip
+    fly.add_argument(
         "--controllers", type=_controller_list, default=None,
-        help="comma-separated controllers, one flight each (default: the mission's)",
+        help="comma-separated controllers, one flight each",
+    )  # fmt: skip
+    fly.add_argument(
+        "--position-source", choices=("mocap", "telemetry"), default="mocap",
+        help="close the loop on mocap (default) or the vehicle's LOCAL_POSITION_NED",
     )  # fmt: skip
     fly.add_argument("--log-dir", default="logs", help="where flight folders go (default: logs)")
     fly.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")

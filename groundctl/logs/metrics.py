@@ -29,3 +29,36 @@ def tracking_metrics(
         "max_err_m": [float(v) for v in np.max(np.abs(error), axis=0)],
         "duration_s": float(t[keep][-1] - t[keep][0]),
     }
+
+
+def flight_metrics(
+    ticks: dict[str, Vec], window: tuple[float, float], period: float
+) -> dict[str, object]:
+    """Tracking metrics over ``window`` (s of mission time) plus the control loop's
+    timing (``tick_late``: how late each tick ran, s) and the pose stream's age and rate,
+    all recomputable from ``ticks.csv``. Ticks on which the guard tripped carry no
+    setpoint and are left out of the tracking figures."""
+    t = np.asarray(ticks["t"])
+    flown = np.asarray(ticks["guard_tripped"]) < 0.5 if len(t) else np.zeros(0, bool)
+    position = np.column_stack([ticks["x"], ticks["y"], ticks["z"]])[flown]
+    reference = np.column_stack([ticks["ref_x"], ticks["ref_y"], ticks["ref_z"]])[flown]
+    metrics = tracking_metrics(t[flown], position, reference, window)
+    late = np.asarray(ticks["tick_late"])[flown]
+    age = np.asarray(ticks["mocap_age"])[flown]
+    rate = np.asarray(ticks["mocap_rate"])[flown]
+
+    def percentile(values: Vec, q: float, scale: float = 1e3) -> float:
+        return float(np.percentile(values, q) * scale) if len(values) else math.nan
+
+    metrics |= {
+        "window_s": [float(window[0]), float(window[1])],
+        "ticks": len(late),
+        "loop_late_p50_ms": percentile(late, 50),
+        "loop_late_p99_ms": percentile(late, 99),
+        "loop_late_max_ms": percentile(late, 100),
+        "loop_overruns": int(np.sum(late > period)),
+        "mocap_age_p50_ms": percentile(age, 50),
+        "mocap_age_p99_ms": percentile(age, 99),
+        "mocap_rate_hz": percentile(rate, 50, 1.0),
+    }
+    return metrics

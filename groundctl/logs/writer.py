@@ -1,22 +1,34 @@
 """A flight's log folder, written as it happens: ``ticks.csv`` (one row per control
-tick, flushed every tick, so a crash or Ctrl-C loses at most the row being written),
-``events.log`` (guard events, ACKs, mode changes, STATUSTEXT), then ``metrics.json``
-at the end. Readable up to the last complete line whatever happened."""
+tick, flushed every tick, so a crash, Ctrl-C or SIGKILL loses at most the row being
+written), ``telemetry.csv`` (the vehicle's own view, flushed every 0.1 s), ``events.log``
+(guard events, ACKs, mode changes, STATUSTEXT), ``mission.toml`` and ``config.json``
+at the start, ``metrics.json`` and the plots at the end. Readable up to the last
+complete line whatever happened."""
 
 from __future__ import annotations
 
 import csv
 import json
+import threading
 import time
 from pathlib import Path
 from typing import Any
 
 TICK_COLUMNS = [
-    "t", "mocap_age", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw",
-    "ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz",
-    "fhat_x", "fhat_y", "fhat_z", "sp_roll", "sp_pitch", "sp_yaw", "sp_thrust",
-    "tilt_limited", "thrust_limited", "tick_late", "step_us",
+    "t", "mocap_age", "mocap_rate", "mocap_valid", "x", "y", "z", "vx", "vy", "vz",
+    "roll", "pitch", "yaw",
+    "ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz", "ref_ax", "ref_ay", "ref_az",
+    "err_x", "err_y", "err_z",
+    "fhat_x", "fhat_y", "fhat_z", "acc_cmd_x", "acc_cmd_y", "acc_cmd_z",
+    "vref_x", "vref_y", "vref_z",
+    "sp_roll", "sp_pitch", "sp_yaw", "sp_thrust", "tilt_limited", "thrust_limited",
+    "tick_late", "step_us", "guard_tripped",
 ]  # fmt: skip
+"""Per tick: mission time (s), mocap sample age (s), rate (Hz) and validity, estimate
+(NED m, m/s; Euler rad), reference and its derivatives, error, controller internals
+(f̂, feedback acceleration, velocity reference), the sent setpoint (rad, normalised
+thrust) and its clamps, how late the tick ran (s), the controller's step cost (µs)
+and whether the guard tripped on this tick."""
 
 
 class FlightLog:
@@ -38,6 +50,11 @@ class FlightLog:
         self._csv.writerow(f"{v:.6g}" if isinstance(v, float) else v for v in values)
         self._ticks.flush()
 
+    def write_text(self, name: str, text: str) -> Path:
+        path = self.folder / name
+        path.write_text(text, encoding="utf-8")
+        return path
+
     def event(self, text: str) -> None:
         self._events.write(f"{time.monotonic() - self.started:9.3f} {text}\n")
         self._events.flush()
@@ -50,6 +67,33 @@ class FlightLog:
     def close(self) -> None:
         self._ticks.close()
         self._events.close()
+
+
+class CsvStream:
+    """A CSV file written row by row from any thread, flushed at most every ``flush_every``
+    seconds (telemetry arrives at 30–50 Hz from MAVSDK's thread)."""
+
+    def __init__(self, path: Path, columns: list[str], flush_every: float = 0.1) -> None:
+        self._file = Path(path).open("w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._csv = csv.writer(self._file)
+        self._csv.writerow(columns)
+        self._lock = threading.Lock()
+        self._flush_every = flush_every
+        self._flushed = time.monotonic()
+
+    def row(self, values: list[object]) -> None:
+        with self._lock:
+            if self._file.closed:
+                return
+            self._csv.writerow(f"{v:.6g}" if isinstance(v, float) else v for v in values)
+            now = time.monotonic()
+            if now - self._flushed >= self._flush_every:
+                self._file.flush()
+                self._flushed = now
+
+    def close(self) -> None:
+        with self._lock:
+            self._file.close()
 
 
 def read_ticks(folder: Path) -> dict[str, list[float]]:

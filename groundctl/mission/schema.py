@@ -49,14 +49,35 @@ class GuardLimits:
     max_tilt_deg: float = 40.0
     min_altitude: float = -0.5
     max_altitude: float = 4.0
-    mocap_timeout: float = 0.2
+    mocap_timeout: float = 0.3
     """s without a good mocap sample before the guard holds."""
     mocap_rate_window: tuple[float, float] = (60.0, 1000.0)
-    late_loop: float = 0.2
-    """s a control tick may be late before the guard holds (this VM stalls ~20–150 ms now
-    and then; PX4's own offboard-loss timeout is 1 s)."""
+    """Hz the mocap stream must keep (over the last second)."""
+    telemetry_rate_window: tuple[float, float] = (15.0, 1000.0)
+    """Hz, the same for ``--position-source telemetry`` (LOCAL_POSITION_NED)."""
+    link_timeout: float = 1.0
+    """s without any telemetry before the guard calls the link lost."""
+    late_loop: float = 0.35
+    """s a control tick may be late before the guard holds. Shared 2-core VMs stall
+    every process at once for up to ~220 ms now and then (a bare sleep loop in a
+    separate process sees the same stalls); PX4's own offboard-loss timeout is 1 s."""
     land_after_hold: float = 2.0
     """s in hold before the guard lands."""
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A change of the simulated world at mission time ``at`` (s after offboard start),
+    as the simulator's SIM_* parameter values that make it."""
+
+    at: float
+    params: tuple[tuple[str, float], ...]
+    summary: str
+
+
+DISTURBANCE_FIELDS = {
+    "at", "wind", "turbulence", "fan", "payload_mass", "payload_length", "motor", "efficiency",
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -66,12 +87,32 @@ class Mission:
     source: str
     vehicle: str
     controller: str
-    controller_config: Any
+    controller_configs: dict[str, Any]
+    """Config per controller that the file tunes (``[controller.gains]`` for its own,
+    ``[gains.NAME]`` for the others); see :meth:`config_for`."""
     rate_hz: float | None
     segments: list[dict[str, Any]]
     guard: GuardLimits
     success: dict[str, float]
-    disturbances: list[dict[str, Any]] = field(default_factory=list)
+    disturbances: list[Disturbance] = field(default_factory=list)
+
+    def config_for(self, name: str) -> Any:
+        """The config ``name`` flies this mission with: the file's, or the published."""
+        return self.controller_configs.get(name) or make_config(name)
+
+    def tracking_window(self) -> tuple[float, float]:
+        """Mission time (s) over which tracking is scored: after the leading takeoff
+        segments, before the trailing land segments."""
+        durations = self.trajectory().segments
+        kinds = [seg["type"] for seg in self.segments]
+        first = 0
+        while first < len(kinds) - 1 and kinds[first] == "takeoff":
+            first += 1
+        last = len(kinds)
+        while last > first + 1 and kinds[last - 1] == "land":
+            last -= 1
+        start = sum(s.duration for s in durations[:first])
+        return start, start + sum(s.duration for s in durations[first:last])
 
     def trajectory(self, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Trajectory:
         """The reference, starting on the ground at ``start`` (NED)."""
@@ -183,7 +224,64 @@ class _Reader:
                 )
 
 
-TOP_LEVEL = {"mission", "vehicle", "controller", "segment", "guard", "success", "disturbance"}
+TOP_LEVEL = {
+    "mission", "vehicle", "controller", "gains", "segment", "guard", "success", "disturbance",
+}  # fmt: skip
+
+
+def _disturbance(reader: _Reader, item: dict[str, Any], i: int) -> Disturbance:
+    """One ``[[disturbance]]``: ``wind = [n, e, d]`` m/s (constant, replaces the last),
+    ``turbulence`` (Dryden wind at 20 ft, m/s), ``fan`` (m/s at the vehicle, 0 off),
+    ``payload_mass`` kg (slung, 0 releases) with ``payload_length`` m, ``motor`` (1–4)
+    with ``efficiency`` (0–1)."""
+    table = "disturbance"
+    reader.only(table, item, DISTURBANCE_FIELDS, i)
+    if "at" not in item:
+        raise reader.fail("needs 'at' (s after offboard start)", "", table, i)
+    at = reader.number(table, item, "at", i, positive=False)
+    if at < 0:
+        raise reader.fail(f"must be >= 0 s, got {at:g}", "at", table, i)
+    params: list[tuple[str, float]] = []
+    said: list[str] = []
+
+    def bounded(key: str, lo: float, hi: float) -> float:
+        value = reader.number(table, item, key, i, positive=False)
+        if not lo <= value <= hi:
+            raise reader.fail(f"must be in [{lo:g}, {hi:g}], got {value:g}", key, table, i)
+        return value
+
+    if "wind" in item:
+        wind = reader.vector(table, item, "wind", 3, i)
+        for axis, value in zip("NED", wind, strict=True):
+            if abs(value) > (20.0 if axis != "D" else 5.0):
+                raise reader.fail(f"wind {axis} {value:g} m/s is out of range", "wind", table, i)
+            params.append((f"SIM_WIND_{axis}", value))
+        said.append(f"wind {wind} m/s")
+    if "turbulence" in item:
+        params.append(("SIM_TURB_W20", bounded("turbulence", 0.0, 30.0)))
+        said.append(f"turbulence {item['turbulence']:g} m/s")
+    if "fan" in item:
+        params.append(("SIM_FAN_SPD", bounded("fan", 0.0, 15.0)))
+        said.append(f"fan {item['fan']:g} m/s" if item["fan"] else "fan off")
+    if "payload_length" in item:
+        params.append(("SIM_PLD_LEN", bounded("payload_length", 0.01, 2.0)))
+    if "payload_mass" in item:
+        mass = bounded("payload_mass", 0.0, 2.0)
+        params.append(("SIM_PLD_MASS", mass))
+        said.append(f"payload {mass:g} kg" if mass else "payload released")
+    if ("motor" in item) != ("efficiency" in item):
+        raise reader.fail("motor and efficiency go together", "motor", table, i)
+    if "motor" in item:
+        motor = bounded("motor", 1, 4)
+        if motor != int(motor):
+            raise reader.fail(f"must be 1, 2, 3 or 4, got {motor:g}", "motor", table, i)
+        efficiency = bounded("efficiency", 0.0, 1.0)
+        params.append((f"SIM_MOT{int(motor)}_EFF", efficiency))
+        said.append(f"motor {int(motor)} at {efficiency:.0%}")
+    if not params:
+        raise reader.fail("changes nothing (give wind, turbulence, fan, payload_mass or motor)",
+                          "at", table, i)  # fmt: skip
+    return Disturbance(at, tuple(params), ", ".join(said))
 
 
 def parse_mission(text: str, source: str = "<mission>") -> Mission:
@@ -209,10 +307,25 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
         raise reader.fail(
             f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})", "name", "controller"
         )
-    try:
-        config = make_config(name, ctrl.get("gains", {}))
-    except ConfigError as err:
-        raise reader.fail(str(err), "", "controller.gains") from None
+    tables = {"controller.gains": (name, dict(ctrl.get("gains", {})))}
+    for other, gains in data.get("gains", {}).items():
+        if other not in CONTROLLERS:
+            raise reader.fail(
+                f"unknown controller {other!r} (known: {', '.join(CONTROLLERS)})", "", "gains"
+            )
+        if other == name and "gains" in ctrl:
+            raise reader.fail(f"{name} is tuned twice: here and in [controller.gains]", "",
+                              f"gains.{other}")  # fmt: skip
+        tables[f"gains.{other}"] = (other, dict(gains))
+    configs: dict[str, Any] = {}
+    for table, (controller_name, gains) in tables.items():
+        why = gains.pop("why", "")
+        if not isinstance(why, str):
+            raise reader.fail("must be a string saying why these gains", "why", table)
+        try:
+            configs[controller_name] = make_config(controller_name, gains)
+        except ConfigError as err:
+            raise reader.fail(str(err), "", table) from None
     rate = reader.number("controller", ctrl, "rate_hz") if "rate_hz" in ctrl else None
 
     segments = data.get("segment", [])
@@ -273,24 +386,17 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     success = data.get("success", {})
     reader.only("success", success, {"max_rmse_m", "max_error_m"})
     success_values = {k: reader.number("success", success, k) for k in success}
-    disturbances = data.get("disturbance", [])
-    for i, item in enumerate(disturbances):
-        reader.only(
-            "disturbance",
-            item,
-            {"at", "wind", "remove_wind", "attach", "release", "motor_fault"},
-            i,
-        )
-        if "at" not in item:
-            raise reader.fail("needs 'at' (s after takeoff)", "", "disturbance", i)
-        reader.number("disturbance", item, "at", i, positive=False)
+    disturbances = [
+        _disturbance(reader, item, i) for i, item in enumerate(data.get("disturbance", []))
+    ]
+    disturbances.sort(key=lambda d: d.at)
     return Mission(
         name=str(meta.get("name", Path(source).stem)),
         description=str(meta.get("description", "")),
         source=source,
         vehicle=vehicle_name,
         controller=name,
-        controller_config=config,
+        controller_configs=configs,
         rate_hz=rate,
         segments=checked,
         guard=guard,

@@ -60,6 +60,8 @@ class NatNetSource:
 
     # -- lifecycle ---------------------------------------------------------------------
     async def start(self, timeout: float = 5.0) -> None:
+        if self._transports:  # a second start would receive every frame twice
+            raise MocapError(f"NatNet source {self.host}:{self.command_port} already started")
         loop = asyncio.get_running_loop()
         self._replies = asyncio.Queue()
         command, _ = await loop.create_datagram_endpoint(

@@ -1,17 +1,21 @@
-"""Fly a mission offboard (DESIGN 6): newest mocap sample → state → reference →
-controller → attitude-thrust setpoint through MAVSDK, at a fixed deadline-scheduled
-rate, under a guard that is independent of the mission.
+"""Fly a mission offboard (DESIGN 6): newest pose → state → reference → controller →
+attitude-thrust setpoint through MAVSDK, at a fixed deadline-scheduled rate, under a
+guard that is independent of the mission.
 
-On a guard event the loop stops streaming (``offboard.stop()``: PX4 holds), waits
-``land_after_hold`` and lands; on any exception it stops offboard too, so PX4's own
-failsafe can act (MAVSDK would otherwise keep re-sending the last setpoint at 20 Hz).
+On a guard event or the operator's abort the loop stops streaming (``offboard.stop()``:
+PX4 holds), waits ``land_after_hold`` and lands; on any exception it stops offboard too,
+so PX4's own failsafe can act (MAVSDK would otherwise keep re-sending the last setpoint
+at 20 Hz for as long as the process lives).
 """
 
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,25 +25,38 @@ import numpy as np
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.rotations import euler_from_quat
 from groundctl.control.types import KnownModel, Reference, VehicleState
-from groundctl.logs.metrics import tracking_metrics
-from groundctl.logs.writer import FlightLog, read_ticks
+from groundctl.link.vehicle import TELEMETRY_COLUMNS, TelemetrySnapshot, VehicleLink
+from groundctl.logs.metrics import flight_metrics
+from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
 from groundctl.mission.schema import GuardLimits, Mission
 from groundctl.mocap.source import MocapSource, PoseSample
 
+MAX_CATCH_UP = 5
+"""Missed ticks run back to back after a stall (the controllers' observers and
+differentiators assume a fixed step); beyond this the schedule is re-phased."""
+
 
 def guard_reason(
-    limits: GuardLimits, sample: PoseSample | None, now: float, tick_late: float, mocap_rate: float
+    limits: GuardLimits,
+    sample: PoseSample | None,
+    now: float,
+    tick_late: float,
+    pose_rate: float,
+    link_age: float = 0.0,
+    rate_window: tuple[float, float] | None = None,
 ) -> str | None:
     """Why the flight must stop now, or None. Pure: every input is given."""
+    if link_age > limits.link_timeout:
+        return f"link lost: no telemetry for {link_age:.1f} s (limit {limits.link_timeout:g})"
     if sample is None:
         return "no mocap sample"
     age = now - sample.received
     if age > limits.mocap_timeout:
         limit = limits.mocap_timeout * 1e3
         return f"mocap stale: newest sample {age * 1e3:.0f} ms old (limit {limit:.0f})"
-    low, high = limits.mocap_rate_window
-    if mocap_rate > 0 and not low <= mocap_rate <= high:
-        return f"mocap rate {mocap_rate:.0f} Hz outside [{low:g}, {high:g}]"
+    low, high = rate_window or limits.mocap_rate_window
+    if pose_rate > 0 and not low <= pose_rate <= high:
+        return f"mocap rate {pose_rate:.0f} Hz outside [{low:g}, {high:g}]"
     p = sample.position
     lo, hi = np.array(limits.geofence_min), np.array(limits.geofence_max)
     if np.any(p < lo) or np.any(p > hi):
@@ -47,12 +64,14 @@ def guard_reason(
     altitude = -float(p[2])
     if altitude > limits.max_altitude:
         return f"altitude {altitude:.2f} m above {limits.max_altitude:g}"
+    if altitude < limits.min_altitude:
+        return f"altitude {altitude:.2f} m below {limits.min_altitude:g}"
     roll, pitch, _ = euler_from_quat(sample.attitude)
     tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))))
     if tilt > limits.max_tilt_deg:
         return f"tilt {tilt:.0f}° above {limits.max_tilt_deg:g}°"
     if tick_late > limits.late_loop:
-        return f"control loop {tick_late * 1e3:.0f} ms late"
+        return f"control loop {tick_late * 1e3:.0f} ms late (limit {limits.late_loop * 1e3:.0f})"
     return None
 
 
@@ -64,68 +83,159 @@ class FlightResult:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass
+class FlightControls:
+    """What an operator can do to a flight in progress (CLI signal handler, console)."""
+
+    abort: asyncio.Event = field(default_factory=asyncio.Event)
+    """Hold, then land."""
+    kill: asyncio.Event = field(default_factory=asyncio.Event)
+    """Force disarm now."""
+
+
+Progress = Callable[[float, float, PoseSample, Reference, float], None]
+"""``(t, duration, sample, reference, pose_rate)`` once per tick."""
+
+
+@dataclass(frozen=True)
+class FlightOptions:
+    controller: str | None = None
+    """Default: the mission's."""
+    position_source: str = "mocap"
+    """``mocap`` or ``telemetry`` (the vehicle's LOCAL_POSITION_NED)."""
+    apply_disturbances: bool = False
+    """Set the simulator's SIM_* parameters on the mission's schedule (``--sim``)."""
+    disarm_timeout: float = 30.0
+    """s to wait for the vehicle to land and disarm after the flight."""
+
+
+def _config_record(
+    mission: Mission, name: str, config: Any, rate: float, opts: FlightOptions
+) -> dict[str, Any]:
+    def plain(value: Any) -> Any:
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            return {k: plain(v) for k, v in dataclasses.asdict(value).items()}
+        if isinstance(value, tuple | list):
+            return [plain(v) for v in value]
+        if isinstance(value, np.ndarray):
+            return value.tolist()
+        return value
+
+    return {
+        "mission": mission.name,
+        "mission_file": mission.source,
+        "vehicle": mission.vehicle,
+        "controller": name,
+        "gains": plain(config),
+        "gains_from": "mission" if name in mission.controller_configs else "published",
+        "rate_hz": rate,
+        "position_source": opts.position_source,
+        "guard": plain(mission.guard),
+        "disturbances": [dataclasses.asdict(d) for d in mission.disturbances]
+        if opts.apply_disturbances
+        else [],
+        "success": mission.success,
+    }
+
+
 async def fly(
     mission: Mission,
-    system: Any,
+    link: VehicleLink,
     source: MocapSource,
     model: KnownModel,
     log_root: Path,
-    controller_name: str | None = None,
-    abort: asyncio.Event | None = None,
-    progress: Any = None,
+    options: FlightOptions | None = None,
+    controls: FlightControls | None = None,
+    progress: Progress | None = None,
 ) -> FlightResult:
-    from mavsdk.asyncio.plugins.action import ActionAsync
-    from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
-    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-    from mavsdk.plugins.offboard import Offboard
-
-    # The setpoint call itself is a non-blocking store-and-send in MAVSDK's C core; the
-    # asyncio wrapper hops through a thread pool, which stalled ticks by 60–100 ms.
-    setpoint_sink = Offboard(system._system)
-
-    name = controller_name or mission.controller
-    config = mission.controller_config if name == mission.controller else None
+    """Arm, fly ``mission`` offboard, land, disarm; write the log folder."""
+    opts = options or FlightOptions()
+    controls = controls or FlightControls()
+    name = opts.controller or mission.controller
+    config = mission.config_for(name)
     rate = mission.rate_hz or controller_spec(name).rate_hz
     dt = 1.0 / rate
     controller = make_controller(name, model, dt, config)
-    action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), TelemetryAsync(system)
-    log = FlightLog(log_root, f"{mission.name}-{name}")
-    log.event(f"mission {mission.source}, controller {name} at {rate:g} Hz")
     guard = mission.guard
+    rate_window = guard.telemetry_rate_window if opts.position_source == "telemetry" else None
+
+    log = FlightLog(log_root, f"{mission.name}-{name}")
+    try:
+        log.write_text("mission.toml", Path(mission.source).read_text(encoding="utf-8"))
+    except OSError:
+        log.event(f"mission file {mission.source} could not be copied")
+    log.write_text(
+        "config.json", json.dumps(_config_record(mission, name, config, rate, opts), indent=2)
+    )
+    telemetry_csv = CsvStream(log.folder / "telemetry.csv", TELEMETRY_COLUMNS)
+
+    def on_telemetry(s: TelemetrySnapshot) -> None:
+        telemetry_csv.row(
+            [s.position_time - log.started, s.flight_mode, int(s.armed), int(s.in_air),
+             *map(float, s.position), *map(float, s.velocity), *map(float, s.attitude),
+             s.battery_voltage]
+        )  # fmt: skip
+
+    previous_event, previous_position = link.on_event, link.on_position
+    link.on_event = lambda text: (log.event(text), previous_event(text))  # type: ignore[func-returns-value]
+    link.on_position = on_telemetry
+    log.event(
+        f"mission {mission.source}, controller {name} at {rate:g} Hz "
+        f"({'mission' if name in mission.controller_configs else 'published'} gains), "
+        f"pose from {opts.position_source}"
+    )
     streaming = False
+    reason: str | None = None
+    window = mission.tracking_window()
     try:
         sample = source.latest()
-        if sample is None:
-            raise RuntimeError("no mocap sample: is the mocap stream running?")
+        if sample is None or not sample.valid:
+            raise RuntimeError(f"no valid pose from {source.body}: is the stream running?")
         start = (float(sample.position[0]), float(sample.position[1]), 0.0)
         trajectory = mission.trajectory(start)
-        state = VehicleState(sample.position, sample.velocity, sample.attitude)
-        controller.reset(state, trajectory.at(0.0))
-        await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.0))
-        await action.arm()
-        log.event("armed")
-        await offboard.start()
+        controller.reset(VehicleState(sample.position, sample.velocity, sample.attitude),
+                         trajectory.at(0.0))  # fmt: skip
+        link.send_attitude(0.0, 0.0, float(euler_from_quat(sample.attitude)[2]), 0.0)
+        armed = await link.arm()
+        if not armed.ok:
+            raise RuntimeError(f"the vehicle refused to arm: {armed.result} ({armed.detail})")
+        started = await link.start_offboard()
+        if not started.ok:
+            raise RuntimeError(f"the vehicle refused OFFBOARD: {started.result}")
         streaming = True
-        log.event("offboard started")
+        schedule = list(mission.disturbances) if opts.apply_disturbances else []
+        changes: list[asyncio.Future[None]] = []
         began = time.monotonic()
         deadline = began
-        reason = None
+        caught_up = 0
         while True:
             now = time.monotonic()
-            t = now - began
+            late = max(0.0, now - deadline)
+            if late > 0.002:  # a stall: let the queued mocap datagrams in before reading
+                await asyncio.sleep(0)
+                await asyncio.sleep(0)
+                now = time.monotonic()
+            t = deadline - began  # the tick's scheduled time: fixed steps for the controller
             if t > trajectory.duration:
                 break
-            if abort is not None and abort.is_set():
-                reason = "operator abort"
+            if controls.kill.is_set() or controls.abort.is_set():
+                reason = "operator kill" if controls.kill.is_set() else "operator abort"
                 break
+            while schedule and schedule[0].at <= t:
+                change = schedule.pop(0)
+                log.event(f"disturbance at {change.at:g} s: {change.summary}")
+                changes.append(asyncio.ensure_future(_set_params(link, change.params)))
             sample = source.latest()
             stats = source.stats()
-            late = max(0.0, now - deadline)
-            reason = guard_reason(guard, sample, now, late if t > 1.0 else 0.0, stats.rate_hz)
+            link_age = link.link_age(now)
+            reason = guard_reason(guard, sample, now, late if t > 1.0 else 0.0, stats.rate_hz,
+                                  link_age, rate_window)  # fmt: skip
+            reference: Reference = trajectory.at(t)
             if reason is not None:
+                if sample is not None:
+                    _log_tick(log, t, now, sample, stats.rate_hz, reference, None, late, 0.0, 1)
                 break
             assert sample is not None
-            reference: Reference = trajectory.at(t)
             if hasattr(controller, "in_air"):  # PX4-PID's hover-thrust estimator gate
                 controller.in_air = t > 1.0 and float(sample.position[2]) < -0.1
             state = VehicleState(sample.position, sample.velocity, sample.attitude)
@@ -133,58 +243,156 @@ async def fly(
             out = controller.step(dt, state, reference)
             step_us = (time.perf_counter_ns() - tick) / 1e3
             sp = out.setpoint
-            roll_d, pitch_d, yaw_d = (math.degrees(a) for a in (sp.roll, sp.pitch, sp.yaw))
-            setpoint_sink.set_attitude(Attitude(roll_d, pitch_d, yaw_d, sp.thrust))
-            roll, pitch, yaw = euler_from_quat(sample.attitude)
-            log.tick(
-                [t, now - sample.received, *map(float, sample.position),
-                 *map(float, sample.velocity), roll, pitch, yaw,
-                 *map(float, reference.position), *map(float, reference.velocity),
-                 *map(float, out.internals.f_hat), sp.roll, sp.pitch, sp.yaw, sp.thrust,
-                 int(sp.tilt_limited), int(sp.thrust_limited), late, step_us]
-            )  # fmt: skip
+            link.send_attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust)
+            _log_tick(log, t, now, sample, stats.rate_hz, reference, out, late, step_us, 0)
             if progress is not None:
-                progress(t, trajectory.duration, sample.position, reference.position)
+                progress(t, trajectory.duration, sample, reference, stats.rate_hz)
             deadline += dt
-            await asyncio.sleep(max(0.0, deadline - time.monotonic()))
-        if reason is None:
-            log.event("trajectory complete: landing")
-            await offboard.stop()
+            behind = time.monotonic() - deadline
+            if behind > 0:
+                caught_up += 1
+                if caught_up > MAX_CATCH_UP:  # give up the missed ticks, keep the phase
+                    deadline += math.ceil(behind / dt) * dt
+                    caught_up = 0
+                continue
+            caught_up = 0
+            await asyncio.sleep(deadline - time.monotonic())
+        await asyncio.gather(*changes)
+        if reason == "operator kill":
+            log.event("KILL: force disarm")
             streaming = False
-            await action.land()
+            await link.kill()
+        elif reason is None:
+            log.event("trajectory complete: landing")
+            await link.stop_offboard()
+            streaming = False
+            await link.land()
         else:
             log.event(f"GUARD: {reason}: hold, then land in {guard.land_after_hold:g} s")
-            await offboard.stop()
+            await link.stop_offboard()
             streaming = False
-            await asyncio.sleep(guard.land_after_hold)
-            await action.land()
-        async for armed in telemetry.subscribe_armed():
-            if not armed:
-                break
-        log.event("landed and disarmed")
-        ticks = read_ticks(log.folder)
-        times = np.array(ticks["t"])
-        position = np.column_stack([ticks["x"], ticks["y"], ticks["z"]])
-        reference_p = np.column_stack([ticks["ref_x"], ticks["ref_y"], ticks["ref_z"]])
-        late_s = np.array(ticks["tick_late"])
-        metrics = tracking_metrics(
-            times, position, reference_p, (0.0, float(times[-1]) if len(times) else 0.0)
-        )
-        metrics |= {
-            "controller": name,
-            "mission": mission.name,
-            "lost_control": reason is not None,
-            "reason": reason or "completed",
-            "loop_rate_hz": rate,
-            "loop_late_p50_ms": float(np.percentile(late_s, 50) * 1e3) if len(late_s) else math.nan,
-            "loop_late_p99_ms": float(np.percentile(late_s, 99) * 1e3) if len(late_s) else math.nan,
-        }
+            try:
+                await asyncio.wait_for(controls.kill.wait(), guard.land_after_hold)
+            except TimeoutError:
+                await link.land()
+            else:
+                log.event("KILL: force disarm")
+                await link.kill()
+        if not await _wait_disarmed(link, controls, opts.disarm_timeout):
+            log.event(f"still armed {opts.disarm_timeout:g} s after the flight")
+        else:
+            log.event("landed and disarmed")
+        metrics = _metrics(log, name, mission, rate, reason, window, source)
         log.write_json("metrics.json", metrics)
+        try:
+            from groundctl.logs.plots import plot_flight
+
+            plot_flight(log.folder, f"{mission.name}: {name}", window)
+        except Exception as err:  # plots are a convenience; the data is already safe
+            log.event(f"plots failed: {err!r}")
         return FlightResult(reason is None, reason or "completed", log.folder, metrics)
+    except BaseException as err:
+        log.event(f"ERROR: {type(err).__name__}: {err}")
+        raise
     finally:
         if streaming:  # an exception mid-offboard: let PX4's failsafe take over
             try:
-                await offboard.stop()
-            except Exception:  # the link may be gone; nothing else to do
+                await asyncio.shield(link.stop_offboard())
+            except BaseException:  # the link may be gone; nothing else to do
                 log.event("offboard stop failed after an error")
+        link.on_event, link.on_position = previous_event, previous_position
+        telemetry_csv.close()
         log.close()
+
+
+def _log_tick(
+    log: FlightLog,
+    t: float,
+    now: float,
+    sample: PoseSample,
+    pose_rate: float,
+    reference: Reference,
+    out: Any,
+    late: float,
+    step_us: float,
+    tripped: int,
+) -> None:
+    nan3 = [math.nan] * 3
+    if out is None:
+        internals = nan3 * 3
+        setpoint = [math.nan] * 4 + [0, 0]
+    else:
+        i, sp = out.internals, out.setpoint
+        internals = [
+            *map(float, i.f_hat),
+            *map(float, i.accel_command),
+            *map(float, i.velocity_ref),
+        ]
+        setpoint = [
+            sp.roll,
+            sp.pitch,
+            sp.yaw,
+            sp.thrust,
+            int(sp.tilt_limited),
+            int(sp.thrust_limited),
+        ]
+    roll, pitch, yaw = euler_from_quat(sample.attitude)
+    error = sample.position - reference.position
+    log.tick(
+        [t, now - sample.received, float(pose_rate), int(sample.valid),
+         *map(float, sample.position), *map(float, sample.velocity), roll, pitch, yaw,
+         *map(float, reference.position), *map(float, reference.velocity),
+         *map(float, reference.acceleration), *map(float, error),
+         *internals, *setpoint, late, step_us, tripped]
+    )  # fmt: skip
+
+
+async def _set_params(link: VehicleLink, params: tuple[tuple[str, float], ...]) -> None:
+    for name, value in params:  # in order: a payload's cable length before its mass
+        await link.set_param(name, value)
+
+
+async def _wait_disarmed(link: VehicleLink, controls: FlightControls, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not link.snapshot().armed:
+            return True
+        if controls.kill.is_set():
+            await link.kill()
+            controls.kill.clear()
+        await asyncio.sleep(0.05)
+    return False
+
+
+def _metrics(
+    log: FlightLog,
+    name: str,
+    mission: Mission,
+    rate: float,
+    reason: str | None,
+    window: tuple[float, float],
+    source: MocapSource,
+) -> dict[str, Any]:
+    ticks = {k: np.asarray(v) for k, v in read_ticks(log.folder).items()}
+    metrics = flight_metrics(ticks, window, 1.0 / rate)
+    stats = source.stats()
+    metrics |= {
+        "controller": name,
+        "mission": mission.name,
+        "completed": reason is None,
+        "lost_control": reason is not None and reason != "operator abort",
+        "reason": reason or "completed",
+        "loop_rate_hz": rate,
+        "mocap_received": stats.received,
+        "mocap_dropouts": stats.dropouts,
+        "mocap_lost": stats.lost,
+        "mocap_malformed": stats.malformed,
+    }
+    limits = mission.success
+    checks = []
+    if "max_rmse_m" in limits:
+        checks.append(metrics["rmse_m"] <= limits["max_rmse_m"])
+    if "max_error_m" in limits:
+        checks.append(max(metrics["max_err_m"]) <= limits["max_error_m"])
+    metrics["success"] = bool(reason is None and all(checks))
+    return metrics

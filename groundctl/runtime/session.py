@@ -1,22 +1,26 @@
-"""``groundctl fly``: connect (or start sim-bridge in loopback), read mocap, forward it,
-fly the mission, land, report (DESIGN 7)."""
+"""``groundctl fly``: connect (or start sim-bridge in loopback), read the pose source,
+forward mocap to the vehicle, fly the mission, land, report (DESIGN 7)."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import signal
 import socket
 import subprocess
 import sys
-from collections.abc import AsyncIterator
+import time
+from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
+from groundctl.control.types import KnownModel, Reference
+from groundctl.link.vehicle import TelemetryPoseSource, VehicleLink
 from groundctl.link.vision import VisionForwarder
 from groundctl.mission.schema import Mission
-from groundctl.mocap.natnet_client import MocapError
 from groundctl.mocap.open import open_source
-from groundctl.runtime.flight import FlightResult, fly
+from groundctl.mocap.source import MocapSource, PoseSample
+from groundctl.runtime.flight import FlightControls, FlightOptions, FlightResult, fly
 
 
 def free_udp_port() -> int:
@@ -26,15 +30,19 @@ def free_udp_port() -> int:
 
 
 @contextlib.contextmanager
-def sim_bridge(mission: Mission) -> Any:
-    """sim-bridge in loopback for this mission: (MAVSDK URL, mocap URL)."""
+def sim_bridge(mission: Mission, mocap: bool = True) -> Iterator[tuple[str, str]]:
+    """sim-bridge in loopback for this mission: yields (MAVSDK URL, mocap URL). With
+    ``mocap`` the vehicle fuses the NatNet pose groundctl forwards (EKF2_EV_CTRL 3)."""
     api, command, data = free_udp_port(), free_udp_port(), free_udp_port()
     args = [
         sys.executable, "-m", "sim_bridge.cli", "--quiet", "--vehicle", mission.vehicle,
         "--mavlink", f"udpout:127.0.0.1:{api}", "--gcs", "none",
-        "--mocap", f"natnet://127.0.0.1:{command}", "--mocap-data-port", str(data),
-        "--param", "EKF2_EV_CTRL=3",
     ]  # fmt: skip
+    if mocap:
+        args += ["--mocap", f"natnet://127.0.0.1:{command}", "--mocap-data-port", str(data)]
+        args += ["--param", "EKF2_EV_CTRL=3"]
+    else:
+        args += ["--mocap", "none"]
     process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         yield f"udpin://127.0.0.1:{api}", f"natnet://127.0.0.1:{command}"
@@ -44,10 +52,13 @@ def sim_bridge(mission: Mission) -> Any:
             process.wait(10)
         except subprocess.TimeoutExpired:
             process.kill()
+        if process.returncode not in (0, -signal.SIGTERM) and process.stderr is not None:
+            print(process.stderr.read().decode(errors="replace")[-2000:], file=sys.stderr)
 
 
 @contextlib.asynccontextmanager
 async def connect(url: str, timeout: float) -> AsyncIterator[Any]:
+    """The first autopilot on ``url``, or ConnectionError saying what to check."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -62,38 +73,101 @@ async def connect(url: str, timeout: float) -> AsyncIterator[Any]:
         yield system
 
 
+async def _ready(link: VehicleLink, timeout: float, need_position: bool) -> None:
+    """Wait for PX4's armable + local position health, as QGC's READY."""
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    async def wait() -> None:
+        async for health in TelemetryAsync(link.system).subscribe_health():
+            if health.is_armable and (health.is_local_position_ok or not need_position):
+                return
+
+    try:
+        await asyncio.wait_for(wait(), timeout)
+    except TimeoutError:
+        raise ConnectionError(
+            f"the vehicle did not report armable with a local position within {timeout:g} s: "
+            "check its estimator (is mocap being forwarded and fused? EKF2_EV_CTRL)"
+        ) from None
+
+
 async def run_flight(
     mission: Mission,
-    model: Any,
+    model: KnownModel,
     connect_url: str,
     mocap_url: str,
     log_root: Path,
-    controller: str | None = None,
+    options: FlightOptions,
     timeout: float = 60.0,
     progress: Any = None,
+    controls: FlightControls | None = None,
+    events: TextIO | None = None,
 ) -> FlightResult:
-    source = open_source(mocap_url, "vehicle")
-    try:
-        await source.start(timeout=timeout)
-    except MocapError:
-        raise
+    """One flight: pose source, link, mocap forwarding, :func:`fly`."""
+    say = (
+        (lambda text: print(f"  {text}", file=events, flush=True)) if events else (lambda _t: None)
+    )
+    mocap: MocapSource | None = None
+    if options.position_source == "mocap":
+        mocap = open_source(mocap_url, "vehicle")
+        await mocap.start(timeout=timeout)
     try:
         async with connect(connect_url, timeout) as system:
-            from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-
-            forwarder = VisionForwarder(system, source, rate_hz=50.0)
-            forwarder.start()
+            link = VehicleLink(system, say)
+            link.start()
+            forwarder = None
+            if mocap is not None:
+                forwarder = VisionForwarder(system, mocap, rate_hz=50.0)
+                forwarder.start()
             try:
-                async for health in TelemetryAsync(system).subscribe_health():
-                    if health.is_armable and health.is_local_position_ok:
-                        break
+                source: MocapSource
+                if mocap is None:
+                    source = TelemetryPoseSource(link)
+                    await source.start(timeout=timeout)
+                else:
+                    source = mocap
+                await _ready(link, timeout, need_position=True)
                 return await fly(
-                    mission, system, source, model, log_root, controller, None, progress
+                    mission, link, source, model, log_root, options, controls, progress
                 )
             finally:
-                await forwarder.stop()
+                if forwarder is not None:
+                    await forwarder.stop()
+                link.stop()
     finally:
-        await source.stop()
+        if mocap is not None:
+            await mocap.stop()
+
+
+class ProgressLine:
+    """Once a second while flying: mission time, error, pose rate, loop lateness."""
+
+    def __init__(self, name: str, out: TextIO) -> None:
+        self.name = name
+        self.out = out
+        self.next = 0.0
+        self.worst_late = 0.0
+        self.last_tick = time.monotonic()
+
+    def __call__(
+        self, t: float, total: float, sample: PoseSample, reference: Reference, rate: float
+    ) -> None:
+        now = time.monotonic()
+        self.worst_late = max(self.worst_late, now - self.last_tick)
+        self.last_tick = now
+        if t < self.next:
+            return
+        self.next = t + 1.0
+        error = float(((sample.position - reference.position) ** 2).sum() ** 0.5)
+        altitude = -float(sample.position[2])
+        print(
+            f"  {self.name:<11} t {t:5.1f}/{total:4.1f} s  alt {altitude:5.2f} m  "
+            f"error {error:6.3f} m  pose {rate:5.1f} Hz  "
+            f"max tick gap {self.worst_late * 1e3:4.0f} ms",
+            file=self.out,
+            flush=True,
+        )
+        self.worst_late = 0.0
 
 
 def fly_command(
@@ -103,33 +177,44 @@ def fly_command(
     mocap_url: str,
     log_root: Path,
     controllers: list[str],
+    position_source: str = "mocap",
+    out: TextIO = sys.stderr,
 ) -> list[FlightResult]:
+    """Fly ``mission`` once per controller; Ctrl-C aborts the current flight (hold, then
+    land) and skips the rest."""
     from sim_bridge.dynamics.vehicle import load_vehicle
 
     model = load_vehicle(mission.vehicle).known_model()
     results = []
+
+    async def one(name: str, link_url: str, pose_url: str) -> FlightResult:
+        controls = FlightControls()
+        loop = asyncio.get_running_loop()
+
+        def on_interrupt() -> None:
+            print("  Ctrl-C: abort: hold, then land", file=out, flush=True)
+            controls.abort.set()
+
+        loop.add_signal_handler(signal.SIGINT, on_interrupt)
+        loop.add_signal_handler(signal.SIGTERM, on_interrupt)
+        try:
+            options = FlightOptions(name, position_source, apply_disturbances=sim)
+            return await run_flight(
+                mission, model, link_url, pose_url, log_root, options,
+                progress=ProgressLine(name, out), controls=controls, events=out,
+            )  # fmt: skip
+        finally:
+            loop.remove_signal_handler(signal.SIGINT)
+            loop.remove_signal_handler(signal.SIGTERM)
+
     for name in controllers:
-
-        def progress(t: float, total: float, p: Any, r: Any, name: str = name) -> None:
-            if abs(t - round(t)) < 0.006:
-                error = float(((p - r) ** 2).sum() ** 0.5)
-                print(
-                    f"  {name:<11} t {t:5.1f}/{total:4.1f} s  error {error:6.3f} m", file=sys.stderr
-                )
-
+        print(f"{mission.name}: flying {name}", file=out, flush=True)
         if sim:
-            with sim_bridge(mission) as (link, mocap):
-                results.append(
-                    asyncio.run(
-                        run_flight(mission, model, link, mocap, log_root, name, progress=progress)
-                    )
-                )
+            with sim_bridge(mission, mocap=position_source == "mocap") as (link, pose):
+                result = asyncio.run(one(name, link, pose))
         else:
-            results.append(
-                asyncio.run(
-                    run_flight(
-                        mission, model, connect_url, mocap_url, log_root, name, progress=progress
-                    )
-                )
-            )
+            result = asyncio.run(one(name, connect_url, mocap_url))
+        results.append(result)
+        if result.reason == "operator abort":
+            break
     return results

@@ -100,7 +100,7 @@ def test_shipped_circle_flies_in_the_lockstep_sim():
     trajectory = mission.trajectory()
     vehicle = PRESETS["standard"]
     controller = make_controller(
-        mission.controller, vehicle.known_model(), config=mission.controller_config
+        mission.controller, vehicle.known_model(), config=mission.config_for(mission.controller)
     )
     sim = Simulation(SimulationConfig(vehicle=vehicle))
     log = sim.fly(

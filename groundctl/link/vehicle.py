@@ -1,0 +1,262 @@
+"""The vehicle over MAVSDK (DESIGN 6, Link): commands with typed results, a telemetry
+snapshot kept current by MAVSDK's own callbacks, and the setpoint stream.
+
+Commands go through ``mavsdk.asyncio``. Telemetry and setpoints use MAVSDK's direct
+plugins: their callbacks run on MAVSDK's thread and only store the newest value, and
+``set_attitude`` is a non-blocking store-and-send, where the asyncio wrappers hop a
+thread pool (that stalled control ticks by 60–100 ms).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from groundctl.control.types import Vec
+from groundctl.mocap.source import MocapStats, PoseSample
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    """What the vehicle said to one command: ``result`` is MAVSDK's result name."""
+
+    action: str
+    ok: bool
+    result: str
+    detail: str = ""
+
+    def __str__(self) -> str:
+        if self.ok:
+            return f"{self.action}: accepted"
+        return f"{self.action}: {self.result}{': ' + self.detail if self.detail else ''}"
+
+
+@dataclass(frozen=True)
+class TelemetrySnapshot:
+    """The newest telemetry; times are ``time.monotonic()`` of arrival (-inf: never)."""
+
+    received: float = -math.inf
+    armed: bool = False
+    in_air: bool = False
+    flight_mode: str = "UNKNOWN"
+    position: Vec = field(default_factory=lambda: np.full(3, np.nan))
+    velocity: Vec = field(default_factory=lambda: np.full(3, np.nan))
+    position_time: float = -math.inf
+    attitude: Vec = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    attitude_time: float = -math.inf
+    battery_voltage: float = math.nan
+    battery_percent: float = math.nan
+
+
+TELEMETRY_COLUMNS = [
+    "time", "mode", "armed", "in_air", "north", "east", "down", "v_north", "v_east", "v_down",
+    "qw", "qx", "qy", "qz", "battery_v",
+]  # fmt: skip
+
+
+class VehicleLink:
+    """One connected vehicle. ``on_event`` receives every ACK, denial, mode change and
+    STATUSTEXT as a line of text; ``on_position`` each position update's snapshot."""
+
+    def __init__(
+        self,
+        system: Any,
+        on_event: Callable[[str], None],
+        on_position: Callable[[TelemetrySnapshot], None] | None = None,
+    ) -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        from mavsdk.plugins.telemetry import Telemetry
+
+        self.system = system
+        self.on_event = on_event
+        self.on_position = on_position
+        self.action = ActionAsync(system)
+        self.offboard = OffboardAsync(system)
+        self.param = ParamAsync(system)
+        # the same plugin instance as offboard.start() checks for a setpoint
+        self._setpoints = self.offboard._plugin
+        self._telemetry = Telemetry(system._system)
+        self._lock = threading.Lock()
+        self._snapshot = TelemetrySnapshot()
+        self._handles: list[tuple[str, Any]] = []
+        self.position_arrivals: deque[float] = deque(maxlen=512)
+
+    # -- telemetry ---------------------------------------------------------------------
+    def start(self) -> None:
+        """Subscribe; from here on :meth:`snapshot` follows the vehicle."""
+        subscriptions: dict[str, Callable[[Any], None]] = {
+            "position_velocity_ned": self._on_position,
+            "attitude_quaternion": self._on_attitude,
+            "armed": self._on_armed,
+            "in_air": lambda v: self._update(in_air=bool(v)),
+            "flight_mode": self._on_mode,
+            "battery": lambda b: self._update(
+                battery_voltage=float(b.voltage_v), battery_percent=float(b.remaining_percent)
+            ),
+            "status_text": lambda s: self.on_event(f"vehicle says [{s.type.name}] {s.text}"),
+        }
+        for name, handler in subscriptions.items():
+            subscribe = getattr(self._telemetry, f"subscribe_{name}")
+            self._handles.append(
+                (name, subscribe(lambda data, _user, handler=handler: self._guarded(handler, data)))
+            )
+
+    def stop(self) -> None:
+        for name, handle in self._handles:
+            getattr(self._telemetry, f"unsubscribe_{name}")(handle)
+        self._handles.clear()
+
+    def _guarded(self, handler: Callable[[Any], None], data: Any) -> None:
+        try:  # an exception must not escape into MAVSDK's thread
+            handler(data)
+        except Exception as err:
+            self.on_event(f"telemetry callback failed: {err!r}")
+
+    def _update(self, **values: Any) -> TelemetrySnapshot:
+        with self._lock:
+            self._snapshot = replace(self._snapshot, received=time.monotonic(), **values)
+            return self._snapshot
+
+    def _on_position(self, pv: Any) -> None:
+        p, v = pv.position, pv.velocity
+        now = time.monotonic()
+        snapshot = self._update(
+            position=np.array([p.north_m, p.east_m, p.down_m], dtype=np.float64),
+            velocity=np.array([v.north_m_s, v.east_m_s, v.down_m_s], dtype=np.float64),
+            position_time=now,
+        )
+        self.position_arrivals.append(now)
+        if self.on_position is not None:
+            self.on_position(snapshot)
+
+    def _on_attitude(self, q: Any) -> None:
+        self._update(attitude=np.array([q.w, q.x, q.y, q.z]), attitude_time=time.monotonic())
+
+    def _on_armed(self, armed: Any) -> None:
+        before = self._snapshot.armed
+        self._update(armed=bool(armed))
+        if bool(armed) != before:
+            self.on_event("armed" if armed else "disarmed")
+
+    def _on_mode(self, mode: Any) -> None:
+        before = self._snapshot.flight_mode
+        self._update(flight_mode=mode.name)
+        if mode.name != before:
+            self.on_event(f"flight mode {mode.name}")
+
+    def snapshot(self) -> TelemetrySnapshot:
+        with self._lock:
+            return self._snapshot
+
+    def link_age(self, now: float | None = None) -> float:
+        """s since the newest telemetry message of any kind."""
+        return (time.monotonic() if now is None else now) - self.snapshot().received
+
+    # -- commands ----------------------------------------------------------------------
+    async def _command(self, action: str, call: Callable[[], Awaitable[Any]]) -> CommandResult:
+        try:
+            await call()
+        except Exception as err:  # ActionError, OffboardError, ParamError: typed results
+            result = getattr(getattr(err, "_result", None), "result", None) or getattr(
+                err, "result", None
+            )
+            name = getattr(result, "name", type(err).__name__)
+            outcome = CommandResult(action, False, str(name), str(err))
+        else:
+            outcome = CommandResult(action, True, "SUCCESS")
+        self.on_event(str(outcome))
+        return outcome
+
+    async def arm(self) -> CommandResult:
+        return await self._command("arm", self.action.arm)
+
+    async def disarm(self) -> CommandResult:
+        return await self._command("disarm", self.action.disarm)
+
+    async def takeoff(self) -> CommandResult:
+        return await self._command("takeoff", self.action.takeoff)
+
+    async def hold(self) -> CommandResult:
+        return await self._command("hold", self.action.hold)
+
+    async def land(self) -> CommandResult:
+        return await self._command("land", self.action.land)
+
+    async def kill(self) -> CommandResult:
+        """Force disarm, in the air too: motors stop at once."""
+        return await self._command("kill (force disarm)", self.action.kill)
+
+    async def start_offboard(self) -> CommandResult:
+        return await self._command("offboard start", self.offboard.start)
+
+    async def stop_offboard(self) -> CommandResult:
+        """Stop the setpoint stream and leave OFFBOARD: PX4 holds position."""
+        return await self._command("offboard stop (hold)", self.offboard.stop)
+
+    async def set_param(self, name: str, value: float) -> CommandResult:
+        return await self._command(
+            f"set {name} = {value:g}", lambda: self.param.set_param_float(name, float(value))
+        )
+
+    def send_attitude(self, roll: float, pitch: float, yaw: float, thrust: float) -> None:
+        """Attitude (rad) + normalised thrust setpoint; MAVSDK re-sends it at 20 Hz."""
+        from mavsdk.plugins.offboard import Attitude
+
+        self._setpoints.set_attitude(
+            Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust)
+        )
+
+
+class TelemetryPoseSource:
+    """The vehicle's own LOCAL_POSITION_NED and attitude as the pose source (labs without
+    mocap, stock PX4 SITL): the same interface as a mocap source."""
+
+    body = "vehicle (telemetry)"
+
+    def __init__(self, link: VehicleLink) -> None:
+        self.link = link
+
+    async def start(self, timeout: float = 5.0) -> None:
+        import asyncio
+
+        deadline = time.monotonic() + timeout
+        while not math.isfinite(self.link.snapshot().position_time):
+            if time.monotonic() > deadline:
+                raise ConnectionError(f"no LOCAL_POSITION_NED from the vehicle in {timeout:g} s")
+            await asyncio.sleep(0.05)
+
+    def latest(self) -> PoseSample | None:
+        s = self.link.snapshot()
+        if not math.isfinite(s.position_time):
+            return None
+        valid = bool(np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.velocity)))
+        return PoseSample(
+            self.body, s.position, s.attitude, s.velocity, valid, s.position_time, None, None, None
+        )
+
+    def stats(self) -> MocapStats:
+        now = time.monotonic()
+        recent = [t for t in list(self.link.position_arrivals) if now - t <= 1.0]
+        gaps = np.diff(recent) if len(recent) > 2 else np.zeros(0)
+        rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 2 else 0.0
+        return MocapStats(
+            received=len(self.link.position_arrivals),
+            rate_hz=float(rate),
+            age=now - self.link.snapshot().position_time,
+            jitter=float(np.std(gaps)) if len(gaps) else 0.0,
+            dropouts=0,
+            lost=0,
+            malformed=0,
+        )
+
+    async def stop(self) -> None:
+        return None

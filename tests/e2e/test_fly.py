@@ -1,0 +1,259 @@
+"""``groundctl fly`` as a real process against sim-bridge over UDP MAVLink and NatNet:
+the circle with every controller, the guard (mocap loss, geofence) and SIGKILL.
+
+Bounds come from measurements, not hopes. The circle's RMSE bound for CFO-MCPCC is
+0.03 m: the lockstep sim flies it to 3 mm with the same gains and loopback runs
+measured 5–11 mm; the margin covers this kind of VM, where every process stalls for
+up to ~220 ms now and then. PX4-PID measured 38 mm on the same runs, so the bound
+tells the two apart.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from groundctl.logs.writer import read_ticks
+from tests.e2e.conftest import Bridge, free_udp_port, recv
+
+CIRCLE = Path(__file__).parents[2] / "missions" / "circle.toml"
+CFO_RMSE_BOUND = 0.03
+ARTEFACTS = [
+    "ticks.csv", "telemetry.csv", "events.log", "mission.toml", "config.json",
+    "metrics.json", "trajectory.png", "error.png", "f_hat.png",
+]  # fmt: skip
+
+HOVER_MISSION = """
+[mission]
+name = "{name}"
+[controller]
+name = "cfo-mcpcc"
+[controller.gains]
+k_v = [2.0, 2.0, 2.0]
+observer_omega = [1.0, 1.0, 1.0]
+[[segment]]
+type = "takeoff"
+altitude = 1.0
+[[segment]]
+type = "hover"
+duration = 30.0
+[[segment]]
+type = "land"
+[guard]
+land_after_hold = {land_after_hold}
+"""
+
+
+def groundctl(*args: str, cwd: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "groundctl.cli", "fly", *args],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def finish(process: subprocess.Popen[str], timeout: float = 240.0) -> tuple[int, str, str]:
+    try:
+        out, err = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, err = process.communicate()
+        raise AssertionError(f"groundctl fly did not finish:\n{out}\n{err[-3000:]}") from None
+    return process.returncode, out, err
+
+
+def flight_folders(root: Path) -> list[Path]:
+    return sorted(p for p in root.iterdir() if p.is_dir())
+
+
+def recompute(folder: Path, window: list[float]) -> dict[str, Any]:
+    """RMSE, MAE, max per axis straight from ticks.csv, independently of groundctl."""
+    rows = np.genfromtxt(folder / "ticks.csv", delimiter=",", names=True)
+    keep = (rows["t"] >= window[0]) & (rows["t"] <= window[1]) & (rows["guard_tripped"] < 0.5)
+    error = np.column_stack([rows[a][keep] - rows[f"ref_{a}"][keep] for a in "xyz"])
+    return {
+        "rmse_m": float(np.sqrt(np.mean(np.sum(error**2, axis=1)))),
+        "mae_m": np.mean(np.abs(error), axis=0),
+        "max_err_m": np.max(np.abs(error), axis=0),
+    }
+
+
+def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
+    code, out, err = finish(
+        groundctl(
+            str(CIRCLE), "--sim", "--log-dir", str(tmp_path), "--json", "m.json", cwd=tmp_path
+        )
+    )
+    assert code == 0, f"{out}\n{err[-3000:]}"
+    assert "cfo-mcpcc" in out and "completed" in out  # the metrics table
+    assert "t  10.0/" in err  # progress while flying
+    (folder,) = flight_folders(tmp_path)
+    for name in ARTEFACTS:
+        assert (folder / name).stat().st_size > 0, name
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics == json.loads((tmp_path / "m.json").read_text())[0]
+    assert metrics["completed"] and not metrics["lost_control"]
+    assert metrics["rmse_m"] < CFO_RMSE_BOUND
+    assert metrics["mocap_rate_hz"] == pytest.approx(120.0, abs=3.0)
+    again = recompute(folder, metrics["window_s"])
+    assert metrics["rmse_m"] == pytest.approx(again["rmse_m"], rel=1e-3, abs=1e-5)
+    assert metrics["mae_m"] == pytest.approx(list(again["mae_m"]), rel=1e-3, abs=1e-5)
+    assert metrics["max_err_m"] == pytest.approx(list(again["max_err_m"]), rel=1e-3, abs=1e-5)
+    events = (folder / "events.log").read_text()
+    expected = [
+        "arm: accepted", "offboard start: accepted", "flight mode OFFBOARD",
+        "trajectory complete: landing", "land: accepted", "landed and disarmed",
+    ]  # fmt: skip
+    for line in expected:
+        assert line in events, line
+    # the vehicle's own telemetry: it flew OFFBOARD at about 1 m, and ended disarmed
+    telemetry = np.genfromtxt(folder / "telemetry.csv", delimiter=",", names=True, dtype=None)
+    modes = [m.decode() if isinstance(m, bytes) else m for m in telemetry["mode"]]
+    offboard = np.array([m == "OFFBOARD" for m in modes])
+    assert offboard.any() and np.median(-telemetry["down"][offboard]) > 0.8
+    assert telemetry["armed"][-1] == 0
+    config = json.loads((folder / "config.json").read_text())
+    assert config["gains"]["k_v"] == [2.0, 2.0, 2.0] and config["gains_from"] == "mission"
+
+
+@pytest.mark.parametrize("controller", ["ieso-mcpcc", "ladrc", "nladrc", "nlmpc", "px4-pid"])
+def test_circle_with_every_other_controller_completes(tmp_path: Path, controller: str) -> None:
+    code, out, err = finish(
+        groundctl(
+            str(CIRCLE),
+            "--sim",
+            "--controller",
+            controller,
+            "--log-dir",
+            str(tmp_path),
+            cwd=tmp_path,
+        )
+    )
+    assert code == 0, f"{out}\n{err[-3000:]}"
+    (folder,) = flight_folders(tmp_path)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["controller"] == controller and metrics["completed"]
+    # flown, not just survived: it followed the circle, within the lag the
+    # published LADRC gains give (k_A1 = 0.3 lags a 0.5 rad/s circle by ~0.9 m)
+    assert metrics["rmse_m"] < 1.2
+    assert "landed and disarmed" in (folder / "events.log").read_text()
+
+
+def test_geofence_breach_holds(tmp_path: Path) -> None:
+    mission = tmp_path / "fence.toml"
+    mission.write_text(
+        HOVER_MISSION.format(name="fence", land_after_hold=2.0).replace(
+            '[[segment]]\ntype = "hover"\nduration = 30.0',
+            '[[segment]]\ntype = "goto"\nposition = [2.5, 0.0, -1.0]\nspeed = 0.5',
+        )
+        + "geofence_max = [1.0, 5.0, 0.5]\n"
+    )
+    code, out, err = finish(
+        groundctl(str(mission), "--sim", "--log-dir", str(tmp_path), cwd=tmp_path)
+    )
+    assert code == 1, f"{out}\n{err[-3000:]}"
+    (folder,) = flight_folders(tmp_path)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["reason"].startswith("geofence") and metrics["lost_control"]
+    events = (folder / "events.log").read_text()
+    assert "GUARD: geofence" in events
+    guard_at = _event_time(events, "GUARD: geofence")
+    assert _event_time(events, "offboard stop (hold): accepted") - guard_at < 1.0
+    assert _event_time(events, "flight mode HOLD", after=guard_at) - guard_at < 1.0
+    assert _event_time(events, "land: accepted") - guard_at == pytest.approx(2.0, abs=0.6)
+    assert "landed and disarmed" in events
+    ticks = read_ticks(folder)
+    assert max(ticks["x"]) < 1.25  # it stopped at the fence, not at the goal
+
+
+def _event_time(events: str, text: str, after: float = -1.0) -> float:
+    for line in events.splitlines():
+        stamp, _, message = line.strip().partition(" ")
+        if text in message and float(stamp) > after:
+            return float(stamp)
+    raise AssertionError(f"no event {text!r} in:\n{events}")
+
+
+def _mocap_bridge(start_bridge: Any) -> tuple[Bridge, str]:
+    command = free_udp_port()
+    bridge = start_bridge(
+        "--quiet", "--mocap", f"natnet://127.0.0.1:{command}",
+        "--mocap-data-port", str(free_udp_port()), "--param", "EKF2_EV_CTRL=3",
+    )  # fmt: skip
+    return bridge, f"natnet://127.0.0.1:{command}"
+
+
+def _fly_against(bridge: Bridge, mocap: str, mission: Path, logs: Path) -> subprocess.Popen[str]:
+    return groundctl(
+        str(mission), "--connect", f"udpin://127.0.0.1:{bridge.api_port}", "--mocap", mocap,
+        "--log-dir", str(logs), cwd=logs.parent,
+    )  # fmt: skip
+
+
+def _wait_for_mode_text(gcs: Any, text: str, timeout: float) -> Any:
+    return recv(gcs, "STATUSTEXT", timeout, lambda m: text in m.text)
+
+
+def test_mocap_loss_holds_then_lands(start_bridge: Any, tmp_path: Path) -> None:
+    bridge, mocap = _mocap_bridge(start_bridge)
+    gcs = bridge.gcs()
+    mission = tmp_path / "hover.toml"
+    mission.write_text(HOVER_MISSION.format(name="hover", land_after_hold=1.5))
+    logs = tmp_path / "logs"
+    flight = _fly_against(bridge, mocap, mission, logs)
+    assert _wait_for_mode_text(gcs, "Mode: OFFBOARD", 120.0) is not None, finish(flight)
+    time.sleep(5.0)  # up and hovering
+    gcs.mav.param_set_send(1, 1, b"SIM_MOCAP_ON", 0.0, 6)
+    stopped = time.monotonic()
+    hold = _wait_for_mode_text(gcs, "Mode: AUTO.LOITER", 5.0)
+    held = time.monotonic()
+    land = _wait_for_mode_text(gcs, "Mode: AUTO.LAND", 10.0)
+    landed = time.monotonic()
+    code, out, err = finish(flight)
+    assert hold is not None and land is not None, err[-3000:]
+    # the guard's mocap timeout (0.3 s) plus a tick and the link
+    assert held - stopped < 0.3 + 0.4
+    # without mocap the vehicle has no position either, so PX4's own failsafe may
+    # land it before the guard's land_after_hold: land comes at the latest then
+    assert landed - held < 1.5 + 0.5
+    assert code == 1
+    (folder,) = flight_folders(logs)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["reason"].startswith("mocap stale")
+    assert "GUARD: mocap stale" in (folder / "events.log").read_text()
+
+
+def test_sigkill_mid_offboard_the_vehicle_leaves_offboard(
+    start_bridge: Any, tmp_path: Path
+) -> None:
+    bridge, mocap = _mocap_bridge(start_bridge)
+    gcs = bridge.gcs()
+    mission = tmp_path / "hover.toml"
+    mission.write_text(HOVER_MISSION.format(name="hover", land_after_hold=2.0))
+    logs = tmp_path / "logs"
+    flight = _fly_against(bridge, mocap, mission, logs)
+    assert _wait_for_mode_text(gcs, "Mode: OFFBOARD", 120.0) is not None, finish(flight)
+    recv(gcs, "HEARTBEAT", 4.0, lambda m: False)  # fly 4 s, keep the GCS link drained
+    flight.send_signal(signal.SIGKILL)
+    killed, killed_wall = time.monotonic(), time.time()
+    flight.wait(10)
+    lost = _wait_for_mode_text(gcs, "offboard signal lost", 5.0)
+    left = time.monotonic()
+    assert lost is not None
+    assert left - killed <= 1.0 + 0.2  # COM_OF_LOSS_T (PX4 default 1 s) + 0.2
+    (folder,) = flight_folders(logs)
+    ticks = read_ticks(folder)
+    assert len(ticks["t"]) > 300  # 4 s of 100 Hz ticks, readable after the kill
+    # written up to the kill: the last row landed within ~0.1 s of it
+    assert (folder / "ticks.csv").stat().st_mtime >= killed_wall - 0.1
+    assert "offboard start: accepted" in (folder / "events.log").read_text()
