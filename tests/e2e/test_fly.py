@@ -257,3 +257,55 @@ def test_sigkill_mid_offboard_the_vehicle_leaves_offboard(
     # written up to the kill: the last row landed within ~0.1 s of it
     assert (folder / "ticks.csv").stat().st_mtime >= killed_wall - 0.1
     assert "offboard start: accepted" in (folder / "events.log").read_text()
+
+
+def test_the_disturbance_schedule_reaches_the_sim_and_the_observer_sees_it(tmp_path: Path) -> None:
+    mission = CIRCLE.with_name("circle-wind.toml")  # wind at 8 s, 0.3 kg load at 18 s
+    code, out, err = finish(
+        groundctl(str(mission), "--sim", "--log-dir", str(tmp_path), cwd=tmp_path)
+    )
+    assert code == 0, f"{out}\n{err[-3000:]}"
+    (folder,) = flight_folders(tmp_path)
+    events = (folder / "events.log").read_text()
+    for line in ("set SIM_WIND_N = -3: accepted", "set SIM_PLD_MASS = 0.3: accepted"):
+        assert line in events
+    ticks = {k: np.asarray(v) for k, v in read_ticks(folder).items()}
+    t = ticks["t"]
+
+    def mean(column: str, start: float, end: float) -> float:
+        return float(ticks[column][(t > start) & (t < end)].mean())
+
+    # the wind's drag pushes south (−x): f̂_x follows, from ~0 before it
+    assert mean("fhat_x", 4, 8) - mean("fhat_x", 11, 18) > 0.25
+    # the load's weight, 0.3 kg × g over ~2.4 kg, pulls down (+z in NED)
+    assert mean("fhat_z", 21, 30) - mean("fhat_z", 11, 18) > 0.8
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["rmse_m"] < 0.05
+
+
+def test_the_vehicles_own_position_as_the_pose_source(tmp_path: Path) -> None:
+    mission = tmp_path / "hover.toml"
+    mission.write_text(
+        HOVER_MISSION.format(name="hover", land_after_hold=2.0).replace(
+            "duration = 30.0", "duration = 6.0"
+        )
+    )
+    code, out, err = finish(
+        groundctl(
+            str(mission),
+            "--sim",
+            "--position-source",
+            "telemetry",
+            "--log-dir",
+            str(tmp_path),
+            cwd=tmp_path,
+        )
+    )
+    assert code == 0, f"{out}\n{err[-3000:]}"
+    (folder,) = flight_folders(tmp_path)
+    config = json.loads((folder / "config.json").read_text())
+    assert config["position_source"] == "telemetry"
+    metrics = json.loads((folder / "metrics.json").read_text())
+    # LOCAL_POSITION_NED at PX4's onboard rate, not 120 Hz mocap
+    assert 20.0 < metrics["mocap_rate_hz"] < 100.0
+    assert metrics["completed"] and metrics["rmse_m"] < 0.1

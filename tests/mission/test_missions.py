@@ -2,11 +2,13 @@
 shipped circle flown in the lockstep sim."""
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from groundctl.control.registry import make_controller
+from groundctl.control.registry import CONTROLLERS, make_config, make_controller
 from groundctl.mission.schema import MissionError, load_mission, parse_mission
 from groundctl.mission.trajectory import MIN_JERK_PEAK, Move
 from sim_bridge.dynamics.vehicle import PRESETS
@@ -113,3 +115,62 @@ def test_shipped_circle_flies_in_the_lockstep_sim():
     assert rmse < mission.success["max_rmse_m"] / 5
     assert not log.landed[(log.t > 3.0) & (log.t < 30.0)].any()
     assert abs(log.position[-1, 2]) < 0.05  # back at the ground (touching down is the runtime's)
+
+
+@pytest.mark.parametrize(
+    "path", sorted(Path(__file__).parents[2].glob("missions/**/*.toml")), ids=lambda p: p.name
+)
+def test_every_shipped_mission_validates_and_has_a_finite_reference(path):
+    mission = load_mission(path)
+    trajectory = mission.trajectory()
+    for t in np.linspace(0.0, trajectory.duration, 200):
+        ref = trajectory.at(float(t))
+        assert np.all(np.isfinite(ref.position)) and np.all(np.isfinite(ref.velocity))
+    start, end = mission.tracking_window()
+    assert 0.0 < start < end < trajectory.duration
+    for name in CONTROLLERS:
+        mission.config_for(name)  # every controller has a valid config for it
+    assert all(0.0 <= d.at <= trajectory.duration for d in mission.disturbances)
+
+
+def test_disturbances_become_the_simulators_parameters():
+    mission = parse_mission(
+        GOOD
+        + "[[disturbance]]\nat = 5\nwind = [3, 0, 0]\nfan = 4.5\n"
+        + "[[disturbance]]\nat = 2\npayload_mass = 0.5\npayload_length = 0.15\n"
+        + "[[disturbance]]\nat = 9\nmotor = 2\nefficiency = 0.8\n"
+    )
+    assert [d.at for d in mission.disturbances] == [2.0, 5.0, 9.0]  # in time order
+    first, second, third = mission.disturbances
+    assert first.params == (("SIM_PLD_LEN", 0.15), ("SIM_PLD_MASS", 0.5))  # length first
+    assert dict(second.params) == {
+        "SIM_WIND_N": 3.0, "SIM_WIND_E": 0.0, "SIM_WIND_D": 0.0, "SIM_FAN_SPD": 4.5,
+    }  # fmt: skip
+    assert third.params == (("SIM_MOT2_EFF", 0.8),)
+    assert "motor 2 at 80%" in third.summary
+
+
+@pytest.mark.parametrize(
+    ("item", "message"),
+    [
+        ("wind = [3, 0, 0]\n", "needs 'at'"),
+        ("at = 1\n", "changes nothing"),
+        ("at = 1\nmotor = 5\nefficiency = 0.5\n", "motor: must be in [1, 4]"),
+        ("at = 1\nmotor = 2\n", "motor and efficiency go together"),
+        ("at = 1\nwind = [30, 0, 0]\n", "out of range"),
+        ("at = 1\ngust = 3\n", "unknown field"),
+    ],
+)
+def test_bad_disturbances_are_refused(item, message):
+    with pytest.raises(MissionError, match=re.escape(message)):
+        parse_mission(GOOD + "[[disturbance]]\n" + item)
+
+
+def test_gains_for_other_controllers_and_their_errors():
+    mission = parse_mission(GOOD + "[gains.ladrc]\nwhy = 'slower'\nk_a1 = 0.5\n")
+    assert mission.config_for("ladrc").k_a1 == 0.5
+    assert mission.config_for("nlmpc") == make_config("nlmpc")  # published
+    with pytest.raises(MissionError, match="unknown controller 'lqr'"):
+        parse_mission(GOOD + "[gains.lqr]\nk = 1\n")
+    with pytest.raises(MissionError, match="must be a string"):
+        parse_mission(GOOD + "[gains.ladrc]\nwhy = 3\n")
