@@ -24,7 +24,7 @@ import numpy as np
 
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.rotations import euler_from_quat
-from groundctl.control.types import KnownModel, Reference, VehicleState
+from groundctl.control.types import ConfigError, KnownModel, Reference, VehicleState
 from groundctl.link.vehicle import TELEMETRY_COLUMNS, TelemetrySnapshot, VehicleLink
 from groundctl.logs.metrics import flight_metrics
 from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
@@ -108,6 +108,14 @@ class FlightOptions:
     disarm_timeout: float = 30.0
     """s to wait for the vehicle to land and disarm after the flight."""
 
+    def __post_init__(self) -> None:
+        if self.position_source not in ("mocap", "telemetry"):
+            raise ConfigError(
+                f"position source must be mocap or telemetry, got {self.position_source!r}"
+            )
+        if not (math.isfinite(self.disarm_timeout) and self.disarm_timeout > 0):
+            raise ConfigError(f"disarm_timeout must be > 0 s, got {self.disarm_timeout!r}")
+
 
 def _config_record(
     mission: Mission, name: str, config: Any, rate: float, opts: FlightOptions
@@ -184,6 +192,8 @@ async def fly(
         f"({'mission' if name in mission.controller_configs else 'published'} gains), "
         f"pose from {opts.position_source}"
     )
+    if mission.disturbances and not opts.apply_disturbances:
+        log.event(f"{len(mission.disturbances)} scheduled disturbances not applied: not a sim")
     streaming = False
     reason: str | None = None
     window = mission.tracking_window()

@@ -204,15 +204,24 @@ def _wait_for_mode_text(gcs: Any, text: str, timeout: float) -> Any:
     return recv(gcs, "STATUSTEXT", timeout, lambda m: text in m.text)
 
 
-def test_mocap_loss_holds_then_lands(start_bridge: Any, tmp_path: Path) -> None:
+def _hovering(
+    start_bridge: Any, tmp_path: Path, land_after_hold: float, seconds: float
+) -> tuple[Any, subprocess.Popen[str], Path]:
+    """sim-bridge with mocap, ``groundctl fly`` of a hover mission against it, flown
+    ``seconds`` past OFFBOARD: (GCS link, the groundctl process, its log root)."""
     bridge, mocap = _mocap_bridge(start_bridge)
     gcs = bridge.gcs()
     mission = tmp_path / "hover.toml"
-    mission.write_text(HOVER_MISSION.format(name="hover", land_after_hold=1.5))
+    mission.write_text(HOVER_MISSION.format(name="hover", land_after_hold=land_after_hold))
     logs = tmp_path / "logs"
     flight = _fly_against(bridge, mocap, mission, logs)
     assert _wait_for_mode_text(gcs, "Mode: OFFBOARD", 120.0) is not None, finish(flight)
-    time.sleep(5.0)  # up and hovering
+    recv(gcs, "HEARTBEAT", seconds, lambda m: False)  # fly on, keeping the link drained
+    return gcs, flight, logs
+
+
+def test_mocap_loss_holds_then_lands(start_bridge: Any, tmp_path: Path) -> None:
+    gcs, flight, logs = _hovering(start_bridge, tmp_path, 1.5, 5.0)
     gcs.mav.param_set_send(1, 1, b"SIM_MOCAP_ON", 0.0, 6)
     stopped = time.monotonic()
     hold = _wait_for_mode_text(gcs, "Mode: AUTO.LOITER", 5.0)
@@ -236,14 +245,7 @@ def test_mocap_loss_holds_then_lands(start_bridge: Any, tmp_path: Path) -> None:
 def test_sigkill_mid_offboard_the_vehicle_leaves_offboard(
     start_bridge: Any, tmp_path: Path
 ) -> None:
-    bridge, mocap = _mocap_bridge(start_bridge)
-    gcs = bridge.gcs()
-    mission = tmp_path / "hover.toml"
-    mission.write_text(HOVER_MISSION.format(name="hover", land_after_hold=2.0))
-    logs = tmp_path / "logs"
-    flight = _fly_against(bridge, mocap, mission, logs)
-    assert _wait_for_mode_text(gcs, "Mode: OFFBOARD", 120.0) is not None, finish(flight)
-    recv(gcs, "HEARTBEAT", 4.0, lambda m: False)  # fly 4 s, keep the GCS link drained
+    gcs, flight, logs = _hovering(start_bridge, tmp_path, 2.0, 4.0)
     flight.send_signal(signal.SIGKILL)
     killed, killed_wall = time.monotonic(), time.time()
     flight.wait(10)
@@ -309,3 +311,19 @@ def test_the_vehicles_own_position_as_the_pose_source(tmp_path: Path) -> None:
     # LOCAL_POSITION_NED at PX4's onboard rate, not 120 Hz mocap
     assert 20.0 < metrics["mocap_rate_hz"] < 100.0
     assert metrics["completed"] and metrics["rmse_m"] < 0.1
+
+
+def test_ctrl_c_aborts_hold_then_land(start_bridge: Any, tmp_path: Path) -> None:
+    gcs, flight, logs = _hovering(start_bridge, tmp_path, 1.0, 3.0)
+    flight.send_signal(signal.SIGINT)
+    interrupted = time.monotonic()
+    assert _wait_for_mode_text(gcs, "Mode: AUTO.LOITER", 3.0) is not None
+    assert time.monotonic() - interrupted < 0.5
+    assert _wait_for_mode_text(gcs, "Mode: AUTO.LAND", 3.0) is not None
+    code, out, err = finish(flight)
+    assert code == 1 and "Ctrl-C: abort" in err
+    (folder,) = flight_folders(logs)
+    events = (folder / "events.log").read_text()
+    assert "operator abort: hold, then land in 1 s" in events and "landed and disarmed" in events
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["reason"] == "operator abort" and not metrics["lost_control"]
