@@ -11,16 +11,19 @@ from __future__ import annotations
 
 import copy
 import math
+import re
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
 
+from groundctl.control.baselines.px4_pid import px4_in_air
 from groundctl.control.jit import compiled
 from groundctl.control.outer import OuterLoopController
 from groundctl.control.registry import controller_spec
-from groundctl.control.rotations import quat_from_euler
+from groundctl.control.rotations import quat_from_euler, quat_multiply
 from groundctl.control.thrust import body_z_horizontal
 from groundctl.control.types import (
     AttitudeThrustSetpoint,
@@ -31,10 +34,12 @@ from groundctl.control.types import (
     Vec,
     VehicleState,
 )
+from groundctl.mocap.source import VelocityFilter
 from sim_bridge.disturbances.payloads import RigidPayload, SlungPayload, airframe
 from sim_bridge.disturbances.wind import (
     FAN_COLUMNS,
     TUNNEL_COLUMNS,
+    ConstantWind,
     Dryden,
     FanJet,
     WindSource,
@@ -306,6 +311,64 @@ class SimulationLog:
         )
 
 
+@dataclass(frozen=True)
+class MocapModel:
+    """What an outer loop sees in a loopback flight (sim-bridge's NatNet stream read by
+    groundctl): poses sampled at ``rate_hz`` with white noise, delivered ``latency`` s
+    later, velocity from groundctl's own :class:`VelocityFilter`. sim-bridge's mocap
+    server takes its defaults from here."""
+
+    rate_hz: float = 120.0
+    position_noise: float = 0.0003
+    """m, standard deviation per axis."""
+    attitude_noise_deg: float = 0.1
+    latency: float = 0.005
+    velocity_cutoff_hz: float = 20.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for key in ("rate_hz", "velocity_cutoff_hz"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"mocap {key} must be > 0, got {value!r}")
+        for key in ("position_noise", "attitude_noise_deg", "latency"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"mocap {key} must be >= 0, got {value!r}")
+
+
+class _MocapSampler:
+    """Samples the true pose per :class:`MocapModel` as the simulation advances."""
+
+    def __init__(self, model: MocapModel, sim: Simulation) -> None:
+        self.model = model
+        self.rng = np.random.default_rng(model.seed)
+        self.velocity = VelocityFilter(model.velocity_cutoff_hz)
+        self.pending: deque[tuple[float, Vec, Vec]] = deque()
+        self.next_sample = sim.time
+        self.observe(sim)
+        stamp, position, attitude = self.pending.popleft()
+        self.current = VehicleState(position, self.velocity.update(stamp, position), attitude)
+
+    def observe(self, sim: Simulation) -> None:
+        m = self.model
+        while sim.time + 1e-9 >= self.next_sample:
+            truth = sim.state()
+            position = truth.position + m.position_noise * self.rng.standard_normal(3)
+            angle = math.radians(m.attitude_noise_deg) * self.rng.standard_normal(3)
+            small = np.array([1.0, angle[0] / 2, angle[1] / 2, angle[2] / 2])
+            attitude = quat_multiply(truth.attitude, small / np.linalg.norm(small))
+            self.pending.append((sim.time, position, attitude))  # stamped when taken
+            self.next_sample += 1.0 / m.rate_hz
+
+    def state(self, now: float) -> VehicleState:
+        while self.pending and self.pending[0][0] + self.model.latency <= now + 1e-9:
+            stamp, position, attitude = self.pending.popleft()
+            velocity = self.velocity.update(stamp, position)
+            self.current = VehicleState(position, velocity, attitude)
+        return self.current
+
+
 def _known_accel(model: KnownModel, sp: AttitudeThrustSetpoint) -> Vec:
     """``f_k + b u`` of eq. (6) for the virtual control a setpoint encodes (eq. 3)."""
     ux, uy = body_z_horizontal(sp.roll, sp.pitch, sp.yaw)
@@ -422,6 +485,54 @@ class Simulation:
             self.efficiency[event.motor - 1] = event.efficiency
             self.airframe = self.airframe._replace(efficiency=self.efficiency.copy())
 
+    def apply_disturbance_param(
+        self,
+        name: str,
+        values: dict[str, float],
+        start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        seed: int = 0,
+    ) -> None:
+        """Apply the SIM_* disturbance parameter ``name`` given every such value (the
+        parameters of ``sim_bridge.mavlink.params``: sim-bridge's live channel, and the
+        lockstep bench's reading of a mission's disturbance schedule). Each kind of
+        disturbance is one named source, replaced when its parameters change; the fan
+        blows along +x at the point ``SIM_FAN_N/E`` m from ``start``, 0.9 m up, from
+        1 m away (the paper's setup)."""
+        winds = {w.name for w in self.wind}
+        events: list[Event] = []
+
+        def replace_wind(source_name: str, source: WindSource | None) -> None:
+            if source_name in winds:
+                events.append(RemoveWind(source_name))
+            if source is not None:
+                events.append(AddWind(source))
+
+        v = values
+        if name.startswith("SIM_WIND_"):
+            wind = (v["SIM_WIND_N"], v["SIM_WIND_E"], v["SIM_WIND_D"])
+            replace_wind("sim-wind", ConstantWind(wind, name="sim-wind") if any(wind) else None)
+        elif name == "SIM_TURB_W20":
+            w20 = v[name]
+            turbulence = Dryden(w20=w20, seed=seed, name="sim-turbulence") if w20 else None
+            replace_wind("sim-turbulence", turbulence)
+        elif name in ("SIM_FAN_SPD", "SIM_FAN_N", "SIM_FAN_E"):
+            target = (start[0] + v["SIM_FAN_N"], start[1] + v["SIM_FAN_E"], -0.9)
+            speed = v["SIM_FAN_SPD"]
+            fan = FanJet.aimed_at(target, 1.0, (1.0, 0.0, 0.0), speed) if speed else None
+            replace_wind("sim-fan", None if fan is None else replace(fan, name="sim-fan"))
+        elif name in ("SIM_PLD_MASS", "SIM_PLD_LEN"):
+            if "sim-payload" in self.payloads:
+                events.append(ReleasePayload("sim-payload"))
+            if v["SIM_PLD_MASS"] > 0:
+                payload = SlungPayload(v["SIM_PLD_MASS"], v["SIM_PLD_LEN"])
+                events.append(AttachPayload("sim-payload", payload))
+        elif re.fullmatch(r"SIM_MOT[1-4]_EFF", name):
+            events.append(MotorFault(int(name[7]), v[name]))
+        else:
+            raise ConfigError(f"{name} is not a disturbance parameter")
+        for event in events:
+            self.apply(event)
+
     # -- state -------------------------------------------------------------------------
     def origin_position(self) -> Vec:
         return np.asarray(_origin_position(self.x, self.airframe))
@@ -531,9 +642,12 @@ class Simulation:
         duration: float,
         rate_hz: float | None = None,
         controller_name: str | None = None,
+        measurement: MocapModel | None = None,
     ) -> SimulationLog:
-        """Close an outer loop on the true body-origin state at ``rate_hz`` (default the
-        controller's registered rate) along ``reference_at(t)`` for ``duration`` s."""
+        """Close an outer loop at ``rate_hz`` (default the controller's registered rate)
+        along ``reference_at(t)`` for ``duration`` s, on the true body-origin state or,
+        with ``measurement``, on what mocap would deliver (then the physics advances in
+        inner-loop steps so that samples carry the time they were taken)."""
         if rate_hz is None:
             rate_hz = controller_spec(controller_name).rate_hz if controller_name else 100.0
         ticks_per = self.config.inner.rate_hz / rate_hz
@@ -551,24 +665,35 @@ class Simulation:
             "f_hat": np.empty((ticks, 3)),
             "f_true": np.full((ticks, 3), np.nan),
         }
+        sampler = None if measurement is None else _MocapSampler(measurement, self)
         controller.reset(self.state(), reference_at(self.time))
         previous: tuple[Vec, Vec] | None = None
+        inner_dt = 1.0 / self.config.inner.rate_hz
+        steps = round(ticks_per)
         for k in range(ticks):
-            state = self.state()
+            truth = self.state()
+            state = truth if sampler is None else sampler.state(self.time)
             reference = reference_at(self.time)
+            if hasattr(controller, "in_air"):  # PX4-PID's land detector, as the runtime's
+                controller.in_air = px4_in_air(self.time, state.position)
             output = controller.step(dt, state, reference)
             sp = output.setpoint
             setpoint = Setpoint.from_euler(sp.roll, sp.pitch, sp.yaw, sp.thrust)
             if previous is not None:
                 velocity, known = previous
-                out["f_true"][k] = (state.velocity - velocity) / dt - known
-            previous = (state.velocity, _known_accel(self.model, sp))
+                out["f_true"][k] = (truth.velocity - velocity) / dt - known
+            previous = (truth.velocity, _known_accel(self.model, sp))
             out["t"][k] = self.time
             out["reference"][k] = reference.position
             out["setpoint"][k] = (sp.roll, sp.pitch, sp.yaw, sp.thrust)
             out["f_hat"][k] = output.internals.f_hat
             self.send(setpoint)
-            self.advance(dt)
+            if sampler is None:
+                self.advance(dt)
+                continue
+            for _ in range(steps):
+                self.advance(inner_dt)
+                sampler.observe(self)
         return self.log(out)
 
 

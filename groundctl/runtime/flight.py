@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from groundctl.control.baselines.px4_pid import px4_in_air
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.rotations import euler_from_quat
 from groundctl.control.types import ConfigError, KnownModel, Reference, VehicleState
@@ -247,7 +248,7 @@ async def fly(
                 break
             assert sample is not None
             if hasattr(controller, "in_air"):  # PX4-PID's hover-thrust estimator gate
-                controller.in_air = t > 1.0 and float(sample.position[2]) < -0.1
+                controller.in_air = px4_in_air(t, sample.position)
             state = VehicleState(sample.position, sample.velocity, sample.attitude)
             tick = time.perf_counter_ns()
             out = controller.step(dt, state, reference)

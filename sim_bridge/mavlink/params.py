@@ -89,7 +89,9 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     _p("SIM_WIND_E", REAL32, 0.0, -20.0, 20.0, "disturbance: constant wind east, m/s"),
     _p("SIM_WIND_D", REAL32, 0.0, -5.0, 5.0, "disturbance: constant wind down, m/s"),
     _p("SIM_TURB_W20", REAL32, 0.0, 0.0, 30.0, "disturbance: Dryden wind at 20 ft, m/s"),
-    _p("SIM_FAN_SPD", REAL32, 0.0, 0.0, 15.0, "disturbance: fan 1 m on -x, m/s at the vehicle"),
+    _p("SIM_FAN_SPD", REAL32, 0.0, 0.0, 15.0, "disturbance: fan blowing +x, m/s at its aim"),
+    _p("SIM_FAN_N", REAL32, 0.0, -50.0, 50.0, "disturbance: fan aim, m north of start (1 m)"),
+    _p("SIM_FAN_E", REAL32, 0.0, -50.0, 50.0, "disturbance: fan aim, m east of start"),
     _p("SIM_PLD_MASS", REAL32, 0.0, 0.0, 2.0, "disturbance: slung payload, kg (0 none)"),
     _p("SIM_PLD_LEN", REAL32, 0.15, 0.01, 2.0, "disturbance: slung payload cable, m"),
     *(

@@ -27,8 +27,6 @@ from groundctl.control.rotations import (
     rotation_from_quat,
 )
 from groundctl.control.types import ConfigError, G, OutputLimits, Reference, VehicleState
-from sim_bridge.disturbances.payloads import SlungPayload
-from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet
 from sim_bridge.inner.attitude import InnerLoopConfig, PX4AttitudeGains, inner_gains
 from sim_bridge.mavlink import modes
 from sim_bridge.mavlink.commander import (
@@ -61,16 +59,7 @@ from sim_bridge.mavlink.setpoints import (
     position_target,
 )
 from sim_bridge.mocap.server import MocapOptions, NatNetServer
-from sim_bridge.sim import (
-    AddWind,
-    AttachPayload,
-    MotorFault,
-    ReleasePayload,
-    RemoveWind,
-    Setpoint,
-    Simulation,
-    SimulationConfig,
-)
+from sim_bridge.sim import Setpoint, Simulation, SimulationConfig
 
 Vec = np.ndarray
 
@@ -383,44 +372,10 @@ class PX4Vehicle:
             self.mocap.streaming = bool(value)
 
     def _apply_disturbance_param(self, name: str) -> None:
-        """Turn a SIM_* disturbance parameter into the simulation's events: each kind of
-        disturbance is one named source, replaced when its parameters change."""
-        p, sim = self.params, self.sim
-        winds = {w.name for w in sim.wind}
-        events: list[Any] = []
-
-        def replace_wind(source_name: str, source: Any) -> None:
-            if source_name in winds:
-                events.append(RemoveWind(source_name))
-            if source is not None:
-                events.append(AddWind(source))
-
-        if name.startswith("SIM_WIND_"):
-            wind = (p["SIM_WIND_N"], p["SIM_WIND_E"], p["SIM_WIND_D"])
-            source = ConstantWind(wind, name="sim-wind") if any(wind) else None
-            replace_wind("sim-wind", source)
-        elif name == "SIM_TURB_W20":
-            w20 = p[name]
-            seed = self.options.seed
-            replace_wind(
-                "sim-turbulence", Dryden(w20=w20, seed=seed, name="sim-turbulence") if w20 else None
-            )
-        elif name == "SIM_FAN_SPD":
-            start = self.options.simulation.initial_position
-            target = (start[0], start[1], -0.9)  # the paper's fan: centre 0.9 m high, 1 m on x
-            speed = p[name]
-            fan = FanJet.aimed_at(target, 1.0, (1.0, 0.0, 0.0), speed) if speed else None
-            replace_wind("sim-fan", None if fan is None else replace(fan, name="sim-fan"))
-        elif name in ("SIM_PLD_MASS", "SIM_PLD_LEN"):
-            if "sim-payload" in sim.payloads:
-                events.append(ReleasePayload("sim-payload"))
-            if p["SIM_PLD_MASS"] > 0:
-                payload = SlungPayload(p["SIM_PLD_MASS"], p["SIM_PLD_LEN"])
-                events.append(AttachPayload("sim-payload", payload))
-        else:
-            events.append(MotorFault(int(name[7]), p[name]))
-        for event in events:
-            sim.apply(event)
+        p = self.params
+        values = {n: p[n] for n in DISTURBANCE_PARAMS}
+        start = self.options.simulation.initial_position
+        self.sim.apply_disturbance_param(name, values, start, self.options.seed)
 
     # -- state -------------------------------------------------------------------------
     @property

@@ -28,6 +28,7 @@ from groundctl.control.rotations import quat_multiply
 from groundctl.control.types import ConfigError, Vec
 from groundctl.mocap import natnet
 from groundctl.mocap.frames import FrameConvention
+from sim_bridge.sim import MocapModel
 
 
 @dataclass(frozen=True)
@@ -37,13 +38,13 @@ class MocapOptions:
     data_port: int = natnet.DATA_PORT
     multicast: bool = True
     group: str = natnet.MULTICAST_GROUP
-    rate_hz: float = 120.0
+    rate_hz: float = MocapModel.rate_hz
     up_axis: str = "y"
     """``y`` (Motive's default) or ``z`` (Z-up, X forward: ``z-up-flu``)."""
-    position_noise: float = 0.0003
+    position_noise: float = MocapModel.position_noise
     """m, standard deviation per axis."""
-    attitude_noise_deg: float = 0.1
-    latency: float = 0.005
+    attitude_noise_deg: float = MocapModel.attitude_noise_deg
+    latency: float = MocapModel.latency
     """s between the pose and its transmission (camera exposure to send)."""
     jitter: float = 0.0002
     """s, standard deviation of the send time around its deadline."""

@@ -12,6 +12,7 @@ from sim_bridge.disturbances.payloads import SlungPayload
 from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet
 from sim_bridge.dynamics.vehicle import PRESETS
 from sim_bridge.sim import (
+    MocapModel,
     MotorFault,
     ReleasePayload,
     RemoveWind,
@@ -114,3 +115,51 @@ def test_events_on_absent_things_are_clear_errors():
     sim = Simulation(SimulationConfig(events=((0.1, ReleasePayload("box")),)))
     with pytest.raises(ConfigError, match="no payload 'box' attached"):
         sim.advance(0.2)
+
+
+class _Recorder:
+    """Wraps a controller and keeps every state it is handed, with the sim time."""
+
+    def __init__(self, inner, sim):
+        self.inner, self.sim, self.seen = inner, sim, []
+
+    def reset(self, state, reference):
+        self.inner.reset(state, reference)
+
+    def step(self, dt, state, reference):
+        self.seen.append((self.sim.time, state.position.copy(), state.velocity.copy()))
+        return self.inner.step(dt, state, reference)
+
+
+def test_the_mocap_model_delivers_noisy_late_samples_at_its_rate():
+    config = SimulationConfig(airborne=True, initial_position=tuple(HOME))
+    sim = Simulation(config)
+    controller = make_controller(
+        "cfo-mcpcc", STANDARD.known_model(), config=make_config("cfo-mcpcc", STEADY_HOLD)
+    )
+    recorder = _Recorder(controller, sim)
+    model = MocapModel(rate_hz=50.0, position_noise=0.002, latency=0.03, seed=3)
+    log = sim.fly(recorder, lambda t: Reference(HOME.copy()), 4.0, measurement=model)
+    times = np.array([t for t, _, _ in recorder.seen])
+    seen = np.array([p for _, p, _ in recorder.seen])
+    fresh = np.any(np.diff(seen, axis=0) != 0, axis=1)
+    assert fresh.sum() / 4.0 == pytest.approx(50.0, abs=1.5)  # a new sample 50 times a second
+    true_at = np.array([log.position[np.searchsorted(log.t, t)] for t in times])
+    noise = (seen - true_at)[times > 1.0]
+    # noise, plus what the vehicle moved in the 30–50 ms the sample is old
+    assert np.all((noise.std(axis=0) > 0.0015) & (noise.std(axis=0) < 0.003))
+    # the first sample is only seen once the latency has passed: it is the one from t = 0
+    assert np.allclose(seen[: int(0.03 * 100)], seen[0])
+
+
+def test_a_mocap_model_flight_is_deterministic_for_its_seed():
+    def run():
+        sim = Simulation(SimulationConfig(airborne=True, initial_position=tuple(HOME)))
+        controller = make_controller(
+            "cfo-mcpcc", STANDARD.known_model(), config=make_config("cfo-mcpcc", STEADY_HOLD)
+        )
+        return sim.fly(controller, lambda t: Reference(HOME.copy()), 2.0, measurement=MocapModel())
+
+    first, second = run(), run()
+    assert np.array_equal(first.position, second.position)
+    assert np.abs(first.position[-1] - HOME).max() < 0.01

@@ -303,3 +303,9 @@ class PX4PIDPositionController:
         )
         internals = OuterLoopInternals(self.f_hat, acc_sp, vel_sp, np.full(3, np.nan))
         return OuterLoopOutput(setpoint, internals)
+
+
+def px4_in_air(t: float, position: Vec) -> bool:
+    """The runtime's stand-in for PX4's land detector, which gates the hover-thrust
+    estimator: airborne once the flight is 1 s old and 0.1 m up (NED ``z < −0.1``)."""
+    return t > 1.0 and float(position[2]) < -0.1

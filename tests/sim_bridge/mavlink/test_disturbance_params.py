@@ -55,8 +55,18 @@ def test_out_of_range_disturbance_changes_nothing(vehicle: PX4Vehicle) -> None:
     assert vehicle.params["SIM_FAN_SPD"] == 0.0
 
 
-def test_disturbances_given_at_start_apply(vehicle: PX4Vehicle) -> None:
+def test_disturbances_given_at_start_apply() -> None:
     started = PX4Vehicle(
         VehicleOptions(api_url="udpout:127.0.0.1:9", gcs_url=None, params={"SIM_WIND_E": 2.0})
     )
     assert [w.name for w in started.sim.wind] == ["sim-wind"]
+
+
+def test_the_fan_can_be_aimed_and_only_disturbances_apply(vehicle: PX4Vehicle) -> None:
+    vehicle.set_param("SIM_FAN_SPD", 3.6)
+    vehicle.set_param("SIM_FAN_N", -2.0)  # at the far side of a circle, say
+    fan = next(w for w in vehicle.sim.wind if w.name == "sim-fan")
+    assert fan.position == pytest.approx((-2.0, 2.0, -0.9))  # aim (-1, 2), 1 m upstream
+    assert [w.name for w in vehicle.sim.wind].count("sim-fan") == 1
+    with pytest.raises(ConfigError, match="not a disturbance parameter"):
+        vehicle.sim.apply_disturbance_param("SIM_INNER_LOOP", {})
