@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -31,15 +32,51 @@ def _positive(text: str) -> float:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    if not (args.step_cost or args.realtime):
-        print("groundctl bench: choose what to measure: --step-cost, --realtime", file=sys.stderr)
+    if not (args.scenarios or args.step_cost or args.realtime):
+        print(
+            "groundctl bench: name scenarios (e.g. wind-path, or 'all') or choose "
+            "--step-cost, --realtime",
+            file=sys.stderr,
+        )
         return 2
     report: dict[str, list[dict[str, object]]] = {}
+    if args.scenarios:
+        from groundctl.bench.paper import format_tables, run_bench
+        from groundctl.bench.scenarios import all_scenarios, load_scenario
+        from groundctl.mission.schema import MissionError
+
+        names = all_scenarios() if args.scenarios == ["all"] else args.scenarios
+        try:
+            scenarios = [load_scenario(name) for name in names]
+        except MissionError as err:
+            print(f"groundctl: {err}", file=sys.stderr)
+            return 2
+
+        def progress(done: int, total: int, run: Any) -> None:
+            if run.lost_control or run.levels_flown:
+                result = run.reason
+            elif math.isfinite(run.rmse_m):
+                result = f"RMSE {run.rmse_m:.4f} m"
+            else:
+                result = f"roll MAE {run.roll_mae_deg:.3f}°"
+            bar = "#" * round(20 * done / total)
+            print(
+                f"  [{bar:<20}] {done}/{total} {run.scenario} {run.controller} "
+                f"({run.gains}, seed {run.seed}): {result}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+        runs = run_bench(
+            scenarios, args.controllers, args.seeds, tuple(args.gains), args.truncate, progress
+        )
+        print(format_tables(scenarios, runs))
+        report["scenarios"] = [dataclasses.asdict(r) for r in runs]
     if args.step_cost:
         from groundctl.bench.step_cost import format_table, measure_step_cost
 
         costs = []
-        for name in args.controllers:
+        for name in args.controllers or list(CONTROLLERS):
             costs.append(measure_step_cost(name, steps=args.steps))
             print(f"  measured {name}", file=sys.stderr, flush=True)
         print("Per-step cost of each outer-loop controller (closed loop, circle under wind)")
@@ -139,7 +176,22 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     everyone = ",".join(CONTROLLERS)
 
-    bench = commands.add_parser("bench", help="measure the controllers")
+    bench = commands.add_parser(
+        "bench", help="the paper's experiments and performance figures, every controller"
+    )
+    bench.add_argument(
+        "scenarios", nargs="*", metavar="SCENARIO",
+        help="scenario names (missions/paper/NAME.toml), files, or 'all'",
+    )  # fmt: skip
+    bench.add_argument("--seeds", type=int, default=1, help="seeds per run (default: 1)")
+    bench.add_argument(
+        "--gains", type=lambda t: [g for g in t.split(",") if g], default=["published", "mission"],
+        help="gain sets: published (Tables 2-4, PX4's), mission (the file's); default both",
+    )  # fmt: skip
+    bench.add_argument(
+        "--truncate", type=_positive, default=None, metavar="S",
+        help="fly only the first S seconds of each scenario (a quick check)",
+    )  # fmt: skip
     bench.add_argument(
         "--step-cost",
         action="store_true",
@@ -162,8 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--controllers",
         type=_controller_list,
-        default=list(CONTROLLERS),
-        help=f"comma-separated names (default: {everyone})",
+        default=None,
+        help=f"comma-separated names (default: every one a scenario compares; {everyone})",
     )
     bench.add_argument(
         "--steps", type=int, default=10_000, help="timed steps per controller (default: 10000)"

@@ -13,7 +13,7 @@ import copy
 import math
 import re
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -643,11 +643,13 @@ class Simulation:
         rate_hz: float | None = None,
         controller_name: str | None = None,
         measurement: MocapModel | None = None,
+        actions: Sequence[tuple[float, Callable[[Simulation], None]]] = (),
     ) -> SimulationLog:
         """Close an outer loop at ``rate_hz`` (default the controller's registered rate)
         along ``reference_at(t)`` for ``duration`` s, on the true body-origin state or,
         with ``measurement``, on what mocap would deliver (then the physics advances in
-        inner-loop steps so that samples carry the time they were taken)."""
+        inner-loop steps so that samples carry the time they were taken). ``actions`` run
+        at their times (s of sim time), before that tick's control step."""
         if rate_hz is None:
             rate_hz = controller_spec(controller_name).rate_hz if controller_name else 100.0
         ticks_per = self.config.inner.rate_hz / rate_hz
@@ -670,7 +672,10 @@ class Simulation:
         previous: tuple[Vec, Vec] | None = None
         inner_dt = 1.0 / self.config.inner.rate_hz
         steps = round(ticks_per)
+        pending = sorted(actions, key=lambda a: a[0])
         for k in range(ticks):
+            while pending and pending[0][0] <= self.time + 1e-9:
+                pending.pop(0)[1](self)
             truth = self.state()
             state = truth if sampler is None else sampler.state(self.time)
             reference = reference_at(self.time)

@@ -76,7 +76,8 @@ class Disturbance:
 
 
 DISTURBANCE_FIELDS = {
-    "at", "wind", "turbulence", "fan", "payload_mass", "payload_length", "motor", "efficiency",
+    "at", "wind", "turbulence", "fan", "fan_aim", "payload_mass", "payload_length", "motor",
+    "efficiency",
 }  # fmt: skip
 
 
@@ -95,6 +96,9 @@ class Mission:
     guard: GuardLimits
     success: dict[str, float]
     disturbances: list[Disturbance] = field(default_factory=list)
+    bench: dict[str, Any] = field(default_factory=dict)
+    """The raw ``[scenario]`` and ``[paper]`` tables, for ``groundctl bench``."""
+    text: str = ""
 
     def config_for(self, name: str) -> Any:
         """The config ``name`` flies this mission with: the file's, or the published."""
@@ -113,6 +117,21 @@ class Mission:
             last -= 1
         start = sum(s.duration for s in durations[:first])
         return start, start + sum(s.duration for s in durations[first:last])
+
+    def check_reference(self, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """Refuse (MissionError) a reference that, from ``start``, leaves the guard's
+        geofence or altitude limits: the guard would stop the flight there anyway."""
+        trajectory = self.trajectory(start)
+        lo, hi = np.array(self.guard.geofence_min), np.array(self.guard.geofence_max)
+        for t in np.arange(0.0, trajectory.duration, 0.05):
+            p = trajectory.at(float(t)).position
+            altitude = -float(p[2])
+            if np.any(p < lo) or np.any(p > hi) or altitude > self.guard.max_altitude:
+                raise MissionError(
+                    f"{self.source}: the reference leaves the guard's limits at t = {t:.1f} s "
+                    f"(position {np.round(p, 2).tolist()} from start {list(start)}; geofence "
+                    f"{list(lo)}..{list(hi)}, max altitude {self.guard.max_altitude:g} m)"
+                )
 
     def trajectory(self, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Trajectory:
         """The reference, starting on the ground at ``start`` (NED)."""
@@ -171,7 +190,9 @@ def _line_of(text: str, key: str, table: str | None = None, index: int = 0) -> i
     return start + 1 if table is not None else 0
 
 
-class _Reader:
+class FieldReader:
+    """Typed field access whose errors name the file, line and field."""
+
     def __init__(self, text: str, source: str) -> None:
         self.text = text
         self.source = source
@@ -226,12 +247,16 @@ class _Reader:
 
 TOP_LEVEL = {
     "mission", "vehicle", "controller", "gains", "segment", "guard", "success", "disturbance",
+    "scenario", "paper",
 }  # fmt: skip
+"""``scenario`` and ``paper`` belong to ``groundctl bench`` (``groundctl.bench.scenarios``
+validates them); a flight ignores them."""
 
 
-def _disturbance(reader: _Reader, item: dict[str, Any], i: int) -> Disturbance:
+def _disturbance(reader: FieldReader, item: dict[str, Any], i: int) -> Disturbance:
     """One ``[[disturbance]]``: ``wind = [n, e, d]`` m/s (constant, replaces the last),
-    ``turbulence`` (Dryden wind at 20 ft, m/s), ``fan`` (m/s at the vehicle, 0 off),
+    ``turbulence`` (Dryden wind at 20 ft, m/s), ``fan`` (m/s where it is aimed, 0 off;
+    it blows along +x from 1 m away, aimed by ``fan_aim = [n, e]`` m from the start),
     ``payload_mass`` kg (slung, 0 releases) with ``payload_length`` m, ``motor`` (1–4)
     with ``efficiency`` (0–1)."""
     table = "disturbance"
@@ -260,6 +285,12 @@ def _disturbance(reader: _Reader, item: dict[str, Any], i: int) -> Disturbance:
     if "turbulence" in item:
         params.append(("SIM_TURB_W20", bounded("turbulence", 0.0, 30.0)))
         said.append(f"turbulence {item['turbulence']:g} m/s")
+    if "fan_aim" in item:  # before the speed: the fan starts where it is aimed
+        aim = reader.vector(table, item, "fan_aim", 2, i)
+        if max(abs(a) for a in aim) > 50.0:
+            raise reader.fail(f"must be within 50 m of the start, got {aim}", "fan_aim", table, i)
+        params += [("SIM_FAN_N", aim[0]), ("SIM_FAN_E", aim[1])]
+        said.append(f"fan aimed {aim} m from the start")
     if "fan" in item:
         params.append(("SIM_FAN_SPD", bounded("fan", 0.0, 15.0)))
         said.append(f"fan {item['fan']:g} m/s" if item["fan"] else "fan off")
@@ -286,7 +317,7 @@ def _disturbance(reader: _Reader, item: dict[str, Any], i: int) -> Disturbance:
 
 def parse_mission(text: str, source: str = "<mission>") -> Mission:
     """Validate a mission file's text; raises :class:`MissionError`."""
-    reader = _Reader(text, source)
+    reader = FieldReader(text, source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -402,6 +433,8 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
         guard=guard,
         success=success_values,
         disturbances=list(disturbances),
+        bench={key: data[key] for key in ("scenario", "paper") if key in data},
+        text=text,
     )
 
 

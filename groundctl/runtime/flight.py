@@ -29,51 +29,13 @@ from groundctl.control.types import ConfigError, KnownModel, Reference, VehicleS
 from groundctl.link.vehicle import TELEMETRY_COLUMNS, TelemetrySnapshot, VehicleLink
 from groundctl.logs.metrics import flight_metrics
 from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
-from groundctl.mission.schema import GuardLimits, Mission
+from groundctl.mission.schema import Mission
 from groundctl.mocap.source import MocapSource, PoseSample
+from groundctl.runtime.guard import guard_reason
 
 MAX_CATCH_UP = 5
 """Missed ticks run back to back after a stall (the controllers' observers and
 differentiators assume a fixed step); beyond this the schedule is re-phased."""
-
-
-def guard_reason(
-    limits: GuardLimits,
-    sample: PoseSample | None,
-    now: float,
-    tick_late: float,
-    pose_rate: float,
-    link_age: float = 0.0,
-    rate_window: tuple[float, float] | None = None,
-) -> str | None:
-    """Why the flight must stop now, or None. Pure: every input is given."""
-    if link_age > limits.link_timeout:
-        return f"link lost: no telemetry for {link_age:.1f} s (limit {limits.link_timeout:g})"
-    if sample is None:
-        return "no mocap sample"
-    age = now - sample.received
-    if age > limits.mocap_timeout:
-        limit = limits.mocap_timeout * 1e3
-        return f"mocap stale: newest sample {age * 1e3:.0f} ms old (limit {limit:.0f})"
-    low, high = rate_window or limits.mocap_rate_window
-    if pose_rate > 0 and not low <= pose_rate <= high:
-        return f"mocap rate {pose_rate:.0f} Hz outside [{low:g}, {high:g}]"
-    p = sample.position
-    lo, hi = np.array(limits.geofence_min), np.array(limits.geofence_max)
-    if np.any(p < lo) or np.any(p > hi):
-        return f"geofence: position {np.round(p, 2).tolist()} outside {list(lo)}..{list(hi)}"
-    altitude = -float(p[2])
-    if altitude > limits.max_altitude:
-        return f"altitude {altitude:.2f} m above {limits.max_altitude:g}"
-    if altitude < limits.min_altitude:
-        return f"altitude {altitude:.2f} m below {limits.min_altitude:g}"
-    roll, pitch, _ = euler_from_quat(sample.attitude)
-    tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))))
-    if tilt > limits.max_tilt_deg:
-        return f"tilt {tilt:.0f}° above {limits.max_tilt_deg:g}°"
-    if tick_late > limits.late_loop:
-        return f"control loop {tick_late * 1e3:.0f} ms late (limit {limits.late_loop * 1e3:.0f})"
-    return None
 
 
 @dataclass
@@ -203,6 +165,7 @@ async def fly(
         if sample is None or not sample.valid:
             raise RuntimeError(f"no valid pose from {source.body}: is the stream running?")
         start = (float(sample.position[0]), float(sample.position[1]), 0.0)
+        mission.check_reference(start)  # before arming
         trajectory = mission.trajectory(start)
         controller.reset(VehicleState(sample.position, sample.velocity, sample.attitude),
                          trajectory.at(0.0))  # fmt: skip

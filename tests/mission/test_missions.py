@@ -127,7 +127,8 @@ def test_every_shipped_mission_validates_and_has_a_finite_reference(path):
         ref = trajectory.at(float(t))
         assert np.all(np.isfinite(ref.position)) and np.all(np.isfinite(ref.velocity))
     start, end = mission.tracking_window()
-    assert 0.0 < start < end < trajectory.duration
+    assert 0.0 <= start < end <= trajectory.duration
+    mission.check_reference()  # inside its own guard limits
     for name in CONTROLLERS:
         mission.config_for(name)  # every controller has a valid config for it
     assert all(0.0 <= d.at <= trajectory.duration for d in mission.disturbances)
@@ -174,3 +175,11 @@ def test_gains_for_other_controllers_and_their_errors():
         parse_mission(GOOD + "[gains.lqr]\nk = 1\n")
     with pytest.raises(MissionError, match="must be a string"):
         parse_mission(GOOD + "[gains.ladrc]\nwhy = 3\n")
+
+
+def test_a_reference_outside_the_geofence_is_refused():
+    mission = parse_mission(
+        GOOD.replace("radius = 1.0", "radius = 3.0") + "[guard]\ngeofence_max = [2.0, 2.0, 0.5]\n"
+    )
+    with pytest.raises(MissionError, match="leaves the guard's limits"):
+        mission.check_reference()

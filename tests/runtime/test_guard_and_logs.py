@@ -12,7 +12,7 @@ from groundctl.logs.metrics import flight_metrics, tracking_metrics
 from groundctl.logs.writer import TICK_COLUMNS, FlightLog, read_ticks
 from groundctl.mission.schema import GuardLimits
 from groundctl.mocap.source import PoseSample
-from groundctl.runtime.flight import guard_reason
+from groundctl.runtime.guard import guard_reason
 
 LIMITS = GuardLimits()
 
