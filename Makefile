@@ -28,8 +28,11 @@ format: install
 test: lint
 	$(BIN)/python -m pytest
 
+# The paper's experiments with every controller (published, mission and re-tuned gains),
+# the per-step cost and the sim's speed; writes docs/results.md and its plots.
 bench: install
-	$(BIN)/groundctl bench --step-cost --realtime
+	$(BIN)/groundctl bench all --gains published,mission,tuned --step-cost --realtime \
+	    --plots docs/results --json docs/results/bench.json --markdown docs/results.md
 
 demo: install
 	$(BIN)/groundctl demo

@@ -40,6 +40,13 @@ def _bench(args: argparse.Namespace) -> int:
         )
         return 2
     report: dict[str, list[dict[str, object]]] = {}
+    sections: list[str] = []
+
+    def emit(text: str) -> None:
+        print(text)
+        sections.append(text)
+
+    plots: list[Any] = []
     if args.scenarios:
         from groundctl.bench.paper import format_tables, run_bench
         from groundctl.bench.scenarios import all_scenarios, load_scenario
@@ -67,11 +74,35 @@ def _bench(args: argparse.Namespace) -> int:
                 flush=True,
             )
 
+        tuned = None
+        if "tuned" in args.gains:
+            from groundctl.bench.tuning import tune
+
+            print("Bounded re-tune (feedback × observer bandwidth scales) on the circle:",
+                  file=sys.stderr)  # fmt: skip
+            results = [
+                tune(name, truncate=args.truncate,
+                     progress=lambda text: print(f"  tune {text}", file=sys.stderr, flush=True))
+                for name in (args.controllers or list(CONTROLLERS))
+            ]  # fmt: skip
+            tuned = {r.controller: r.overrides for r in results}
+            report["tuning"] = [dataclasses.asdict(r) for r in results]
+            emit("## Bounded re-tune\n\nEach controller's feedback and observer bandwidths "
+                 "scaled by the same factors from the published values; the best pair on the "
+                 "still-air circle (`missions/circle.toml`) that keeps control.\n")  # fmt: skip
+            emit(format_tuning(results))
         runs = run_bench(
-            scenarios, args.controllers, args.seeds, tuple(args.gains), args.truncate, progress
-        )
-        print(format_tables(scenarios, runs))
-        report["scenarios"] = [dataclasses.asdict(r) for r in runs]
+            scenarios, args.controllers, args.seeds, tuple(args.gains), args.truncate, progress,
+            tuned,
+        )  # fmt: skip
+        emit(format_tables(scenarios, runs))
+        report["scenarios"] = [r.report() for r in runs]
+        if args.plots:
+            from groundctl.bench.plots import plot_scenarios
+
+            for path in plot_scenarios(scenarios, runs, args.plots):
+                print(f"  wrote {path}", file=sys.stderr)
+                plots.append(path)
     if args.step_cost:
         from groundctl.bench.step_cost import format_table, measure_step_cost
 
@@ -79,22 +110,42 @@ def _bench(args: argparse.Namespace) -> int:
         for name in args.controllers or list(CONTROLLERS):
             costs.append(measure_step_cost(name, steps=args.steps))
             print(f"  measured {name}", file=sys.stderr, flush=True)
-        print("Per-step cost of each outer-loop controller (closed loop, circle under wind)")
-        print(format_table(costs))
+        emit("## Per-step cost of each outer-loop controller (closed loop, circle under wind)\n")
+        emit(format_table(costs) + "\n")
         report["step_cost"] = [dataclasses.asdict(c) for c in costs]
     if args.realtime:
         from groundctl.bench.realtime import format_realtime, measure_realtime
 
-        if args.step_cost:
-            print()
         factors = measure_realtime(args.duration, args.repeats)
-        print(f"Simulated vehicle speed ({args.duration:g} s per case, median of {args.repeats})")
-        print(format_realtime(factors))
+        emit(f"## Simulated vehicle speed ({args.duration:g} s per case, median of "
+             f"{args.repeats})\n")  # fmt: skip
+        emit(format_realtime(factors) + "\n")
         report["realtime"] = [dataclasses.asdict(f) for f in factors]
     if args.json:
         with open(args.json, "w", encoding="utf-8") as out:
             json.dump(report, out, indent=2)
+    if args.markdown:
+        from pathlib import Path
+
+        from groundctl.bench.report import write_markdown
+
+        write_markdown(Path(args.markdown), sys.argv[1:], sections, plots)
     return 0
+
+
+def format_tuning(results: list[Any]) -> str:
+    """The bounded search's choice per controller."""
+    lines = [
+        "| controller | feedback × | observer × | RMSE m on the circle | points tried (lost) |",
+        "|---|---|---|---|---|",
+    ]
+    for r in results:
+        lost = sum(1 for g in r.grid if g["lost_control"])
+        lines.append(
+            f"| {r.controller} | {r.feedback_scale:g} | {r.observer_scale:g} | "
+            f"{r.rmse_m:.4f} | {len(r.grid)} ({lost}) |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def format_flight_table(results: list[Any]) -> str:
@@ -184,9 +235,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="scenario names (missions/paper/NAME.toml), files, or 'all'",
     )  # fmt: skip
     bench.add_argument("--seeds", type=int, default=1, help="seeds per run (default: 1)")
+    bench.add_argument("--plots", metavar="DIR", help="write one PNG per scenario into DIR")
+    bench.add_argument(
+        "--markdown", metavar="FILE", help="also write every table (and the plots) as Markdown"
+    )
     bench.add_argument(
         "--gains", type=lambda t: [g for g in t.split(",") if g], default=["published", "mission"],
-        help="gain sets: published (Tables 2-4, PX4's), mission (the file's); default both",
+        help="gain sets: published (Tables 2-4, PX4's), mission (the file's), tuned (a "
+        "bounded search, identical for all); default published,mission",
     )  # fmt: skip
     bench.add_argument(
         "--truncate", type=_positive, default=None, metavar="S",

@@ -19,7 +19,7 @@ import numpy as np
 
 from groundctl.bench.scenarios import INNER_LOOP_OF, Scenario
 from groundctl.control.registry import controller_spec, make_config, make_controller
-from groundctl.control.types import G, Vec
+from groundctl.control.types import ConfigError, G, Vec
 from groundctl.logs.metrics import tracking_metrics
 from groundctl.mission.schema import GuardLimits
 from sim_bridge.disturbances.payloads import SlungPayload, midpoint_of_motors_1_4
@@ -33,6 +33,7 @@ TRANSPORT_DELAY = 0.01
 """s from groundctl's setpoint to sim-bridge's inner loop in loopback: MAVSDK and UDP
 (~1 ms) plus half of sim-bridge's 10 ms setpoint tick."""
 GAIN_SETS = ("published", "mission")
+"""The default sets; ``tuned`` (the bounded search of ``tuning.py``) is added by ``make bench``."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,13 @@ class BenchRun:
     levels_flown: list[int] = field(default_factory=list)
     paper: dict[str, Any] = field(default_factory=dict)
     """The paper's figures for this controller, if it reports any."""
+    trace: dict[str, Vec] | None = field(default=None, repr=False, compare=False)
+    """Outer-tick time series for plots (not part of the JSON report)."""
+
+    def report(self) -> dict[str, Any]:
+        """The JSON record (DESIGN 7)."""
+        record = {k: v for k, v in self.__dict__.items() if k != "trace"}
+        return record
 
 
 def lost_control(log: SimulationLog, guard: GuardLimits, window: tuple[float, float]) -> str | None:
@@ -101,11 +109,21 @@ def _schedule(scenario: Scenario) -> list[tuple[float, Callable[[Simulation], No
 
 
 def run_outer(
-    scenario: Scenario, name: str, gains: str, seed: int, truncate: float | None = None
+    scenario: Scenario,
+    name: str,
+    gains: str,
+    seed: int,
+    truncate: float | None = None,
+    overrides: dict[str, Any] | None = None,
 ) -> BenchRun:
+    """Fly ``name`` through an outer scenario with the ``gains`` set: ``published``,
+    ``mission`` (the file's), or ``tuned`` (``overrides`` from the bounded search)."""
     mission = scenario.mission
     vehicle = load_vehicle(mission.vehicle)
-    config = mission.config_for(name) if gains == "mission" else make_config(name)
+    if gains == "mission":
+        config = mission.config_for(name)
+    else:
+        config = make_config(name, overrides if gains == "tuned" else None)
     rate = mission.rate_hz or controller_spec(name).rate_hz
     controller = make_controller(name, vehicle.known_model(), 1.0 / rate, config)
     mission.check_reference()
@@ -122,6 +140,10 @@ def run_outer(
     metrics = tracking_metrics(log.t_outer, log.position[rows], log.reference, window)
     keep = (log.t_outer >= window[0]) & (log.t_outer <= window[1])
     reason = lost_control(log, mission.guard, window)
+    trace = {
+        "t": log.t_outer, "position": log.position[rows], "reference": log.reference,
+        "f_hat": log.f_hat_velocity, "f_true": log.f_true_velocity,
+    }  # fmt: skip
     return BenchRun(
         scenario.name, name, gains, seed, reason is not None, reason or "completed",
         float(metrics["duration_s"]),  # type: ignore[arg-type]
@@ -129,7 +151,7 @@ def run_outer(
         mae_m=list(metrics["mae_m"]),  # type: ignore[call-overload]
         max_err_m=list(metrics["max_err_m"]),  # type: ignore[call-overload]
         f_hat_rms_error=_observer_error(log.f_hat_velocity, log.f_true_velocity, keep),
-        paper={k: v[name] for k, v in scenario.paper.items() if name in v},
+        paper={k: v[name] for k, v in scenario.paper.items() if name in v}, trace=trace,
     )  # fmt: skip
 
 
@@ -203,8 +225,15 @@ def run_bench(
     gain_sets: tuple[str, ...] = GAIN_SETS,
     truncate: float | None = None,
     progress: Callable[[int, int, BenchRun], None] | None = None,
+    tuned: dict[str, dict[str, Any]] | None = None,
 ) -> list[BenchRun]:
-    """Every (scenario, controller, gain set, seed) the scenario supports, in order."""
+    """Every (scenario, controller, gain set, seed) the scenario supports, in order;
+    the ``tuned`` set needs each controller's overrides from the bounded search."""
+    unknown = set(gain_sets) - {"published", "mission", "tuned"}
+    if unknown:
+        raise ConfigError(f"unknown gain set(s) {sorted(unknown)}: published, mission, tuned")
+    if "tuned" in gain_sets and tuned is None:
+        raise ConfigError("the tuned gain set needs the bounded search's results")
     plan: list[tuple[Scenario, str, str, int]] = []
     for scenario in scenarios:
         names = [c for c in (controllers or scenario.controllers()) if c in scenario.controllers()]
@@ -215,7 +244,8 @@ def run_bench(
         if scenario.kind == "inner":
             run = run_inner(scenario, name, seed, truncate)
         else:
-            run = run_outer(scenario, name, gains, seed, truncate)
+            overrides = (tuned or {}).get(name) if gains == "tuned" else None
+            run = run_outer(scenario, name, gains, seed, truncate, overrides)
         runs.append(run)
         if progress is not None:
             progress(i + 1, len(plan), run)
