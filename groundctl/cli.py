@@ -141,6 +141,12 @@ def format_tuning(results: list[Any]) -> str:
     ]
     for r in results:
         lost = sum(1 for g in r.grid if g["lost_control"])
+        if lost == len(r.grid):  # nothing to choose: "tuned" flies the published setting
+            lines.append(
+                f"| {r.controller} | — | — | none kept control (tuned = published) | "
+                f"{len(r.grid)} ({lost}) |"
+            )
+            continue
         lines.append(
             f"| {r.controller} | {r.feedback_scale:g} | {r.observer_scale:g} | "
             f"{r.rmse_m:.4f} | {len(r.grid)} ({lost}) |"
