@@ -194,6 +194,9 @@ def _fly(args: argparse.Namespace) -> int:
             mission, args.sim, args.connect, args.mocap, Path(args.log_dir), controllers,
             args.position_source,
         )  # fmt: skip
+    except MissionError as err:  # found once the start position is known, before arming
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 2
     except (ConnectionError, RuntimeError, OSError) as err:
         print(f"groundctl: {err}", file=sys.stderr)
         return 1

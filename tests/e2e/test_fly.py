@@ -88,6 +88,23 @@ def recompute(folder: Path, window: list[float]) -> dict[str, Any]:
     }
 
 
+def test_a_reference_outside_the_geofence_is_refused_before_arming(tmp_path: Path) -> None:
+    mission = tmp_path / "out.toml"
+    mission.write_text(
+        HOVER_MISSION.format(name="out", land_after_hold=2.0).replace(
+            'type = "hover"\nduration = 30.0', 'type = "goto"\nposition = [2.5, 0.0, -1.0]'
+        )
+        + "geofence_max = [1.0, 5.0, 0.5]\n"
+    )
+    code, out, err = finish(
+        groundctl(str(mission), "--sim", "--log-dir", str(tmp_path), cwd=tmp_path)
+    )
+    assert code == 2, f"{out}\n{err[-3000:]}"
+    assert "the reference leaves the guard's limits" in err
+    (folder,) = flight_folders(tmp_path)
+    assert "arm: accepted" not in (folder / "events.log").read_text()
+
+
 def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
     code, out, err = finish(
         groundctl(
@@ -150,13 +167,13 @@ def test_circle_with_every_other_controller_completes(tmp_path: Path, controller
 
 
 def test_geofence_breach_holds(tmp_path: Path) -> None:
+    # the reference stays inside the fence (a mission whose reference leaves it is refused
+    # before arming); a 9 m/s gust from the south pushes the vehicle ~0.11 m, out of it
     mission = tmp_path / "fence.toml"
     mission.write_text(
-        HOVER_MISSION.format(name="fence", land_after_hold=2.0).replace(
-            '[[segment]]\ntype = "hover"\nduration = 30.0',
-            '[[segment]]\ntype = "goto"\nposition = [2.5, 0.0, -1.0]\nspeed = 0.5',
-        )
-        + "geofence_max = [1.0, 5.0, 0.5]\n"
+        HOVER_MISSION.format(name="fence", land_after_hold=2.0)
+        + "geofence_max = [0.08, 5.0, 0.5]\n"
+        + "[[disturbance]]\nat = 6.0\nwind = [9.0, 0.0, 0.0]\n"
     )
     code, out, err = finish(
         groundctl(str(mission), "--sim", "--log-dir", str(tmp_path), cwd=tmp_path)
@@ -173,7 +190,7 @@ def test_geofence_breach_holds(tmp_path: Path) -> None:
     assert _event_time(events, "land: accepted") - guard_at == pytest.approx(2.0, abs=0.6)
     assert "landed and disarmed" in events
     ticks = read_ticks(folder)
-    assert max(ticks["x"]) < 1.25  # it stopped at the fence, not at the goal
+    assert 0.08 < max(ticks["x"]) < 0.3  # the tick that tripped it, just past the fence
 
 
 def _event_time(events: str, text: str, after: float = -1.0) -> float:
