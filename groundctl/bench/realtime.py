@@ -87,8 +87,39 @@ def _runner(case: _Case, duration: float) -> Callable[[], None]:
     return run
 
 
+ROTORPY_RATES = (100.0, 1000.0)
+
+
+def measure_rotorpy(duration: float) -> list[RealTimeFactor]:
+    """The same hover in RotorPy (``pip install -e ".[bench]"``), for the ratio: its
+    Hummingbird with its SE3 controller, one rate for physics and control (``sim_rate``),
+    integrated by scipy's ``solve_ivp`` each step. One run per rate (it is slow); an
+    empty list if RotorPy is not installed."""
+    try:
+        from rotorpy.controllers.quadrotor_control import SE3Control
+        from rotorpy.environments import Environment
+        from rotorpy.trajectories.hover_traj import HoverTraj
+        from rotorpy.vehicles.hummingbird_params import quad_params
+        from rotorpy.vehicles.multirotor import Multirotor
+    except ImportError:
+        return []
+    results = []
+    for rate in ROTORPY_RATES:
+        env = Environment(
+            vehicle=Multirotor(quad_params), controller=SE3Control(quad_params),
+            trajectory=HoverTraj(), sim_rate=rate,
+        )  # fmt: skip
+        begin = time.perf_counter()
+        env.run(t_final=duration, plot=False, animate_bool=False, verbose=False)
+        wall = time.perf_counter() - begin
+        name = f"hover, RotorPy 3 SE3 (Hummingbird), sim_rate {rate:g}"
+        results.append(RealTimeFactor(name, duration, wall, duration / wall, rate, rate, None, 1))
+    return results
+
+
 def measure_realtime(duration: float = 60.0, repeats: int = 3) -> list[RealTimeFactor]:
-    """Every case, ``duration`` simulated seconds, median wall time of ``repeats``."""
+    """Every case, ``duration`` simulated seconds, median wall time of ``repeats``; then
+    RotorPy's hover, when it is installed."""
     results = []
     for case in _cases():
         _runner(case, 0.1)()  # compile or load the numba cache
@@ -111,7 +142,7 @@ def measure_realtime(duration: float = 60.0, repeats: int = 3) -> list[RealTimeF
                 repeats,
             )
         )
-    return results
+    return results + measure_rotorpy(duration)
 
 
 def format_realtime(results: list[RealTimeFactor]) -> str:
@@ -123,6 +154,13 @@ def format_realtime(results: list[RealTimeFactor]) -> str:
         outer = f"{r.outer_hz:g}" if r.outer_hz else "-"
         lines.append(
             f"{r.case:<48} {r.physics_hz:>6g}Hz {r.inner_hz:>4g}Hz {outer:>4}Hz "
-            f"{r.wall_seconds:7.3f} {r.factor:11.0f}×"
+            f"{r.wall_seconds:7.3f} {r.factor:11.1f}×"
+        )
+    ours = next((r for r in results if r.case == "hover, cfo inner loop"), None)
+    theirs = next((r for r in results if "RotorPy" in r.case and r.physics_hz == 1000), None)
+    if ours is not None and theirs is not None:
+        lines.append(
+            f"\nour 1 kHz hover runs {ours.factor / theirs.factor:.0f}× as fast as RotorPy's "
+            "at its sim_rate 1000 (same run, same machine)"
         )
     return "\n".join(lines)
