@@ -32,10 +32,10 @@ def _positive(text: str) -> float:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    if not (args.scenarios or args.step_cost or args.realtime):
+    if not (args.scenarios or args.sweeps or args.step_cost or args.realtime):
         print(
             "groundctl bench: name scenarios (e.g. wind-path, or 'all') or choose "
-            "--step-cost, --realtime",
+            "--sweeps, --step-cost, --realtime",
             file=sys.stderr,
         )
         return 2
@@ -47,6 +47,23 @@ def _bench(args: argparse.Namespace) -> int:
         sections.append(text)
 
     plots: list[Any] = []
+    tuned = None
+    if "tuned" in args.gains and (args.scenarios or args.sweeps):
+        from groundctl.bench.tuning import tune
+
+        print("Bounded re-tune (feedback × observer bandwidth scales) on the circle:",
+              file=sys.stderr)  # fmt: skip
+        results = [
+            tune(name, truncate=args.truncate,
+                 progress=lambda text: print(f"  tune {text}", file=sys.stderr, flush=True))
+            for name in (args.controllers or list(CONTROLLERS))
+        ]  # fmt: skip
+        tuned = {r.controller: r.overrides for r in results}
+        report["tuning"] = [dataclasses.asdict(r) for r in results]
+        emit("## Bounded re-tune\n\nEach controller's feedback and observer bandwidths "
+             "scaled by the same factors from the published values; the best pair on the "
+             "still-air circle (`missions/circle.toml`) that keeps control.\n")  # fmt: skip
+        emit(format_tuning(results))
     if args.scenarios:
         from groundctl.bench.paper import format_tables, run_bench
         from groundctl.bench.scenarios import all_scenarios, load_scenario
@@ -74,23 +91,6 @@ def _bench(args: argparse.Namespace) -> int:
                 flush=True,
             )
 
-        tuned = None
-        if "tuned" in args.gains:
-            from groundctl.bench.tuning import tune
-
-            print("Bounded re-tune (feedback × observer bandwidth scales) on the circle:",
-                  file=sys.stderr)  # fmt: skip
-            results = [
-                tune(name, truncate=args.truncate,
-                     progress=lambda text: print(f"  tune {text}", file=sys.stderr, flush=True))
-                for name in (args.controllers or list(CONTROLLERS))
-            ]  # fmt: skip
-            tuned = {r.controller: r.overrides for r in results}
-            report["tuning"] = [dataclasses.asdict(r) for r in results]
-            emit("## Bounded re-tune\n\nEach controller's feedback and observer bandwidths "
-                 "scaled by the same factors from the published values; the best pair on the "
-                 "still-air circle (`missions/circle.toml`) that keeps control.\n")  # fmt: skip
-            emit(format_tuning(results))
         runs = run_bench(
             scenarios, args.controllers, args.seeds, tuple(args.gains), args.truncate, progress,
             tuned,
@@ -103,6 +103,19 @@ def _bench(args: argparse.Namespace) -> int:
             for path in plot_scenarios(scenarios, runs, args.plots):
                 print(f"  wrote {path}", file=sys.stderr)
                 plots.append(path)
+    if args.sweeps:
+        from groundctl.bench.sweeps import SWEEPS, format_sweep, plot_sweep, run_sweep
+
+        gains = "tuned" if tuned is not None else "mission"
+        for kind in SWEEPS:
+            swept = run_sweep(
+                kind, args.controllers or list(CONTROLLERS), gains, tuned, args.truncate,
+                lambda text: print(f"  sweep {text}", file=sys.stderr, flush=True),
+            )  # fmt: skip
+            emit(format_sweep(kind, swept))
+            report[f"sweep_{kind}"] = [{"value": v, **r.report()} for v, r in swept]
+            if args.plots:
+                plots.append(plot_sweep(kind, swept, args.plots))
     if args.step_cost:
         from groundctl.bench.step_cost import format_table, measure_step_cost
 
@@ -245,6 +258,10 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     bench.add_argument("--seeds", type=int, default=1, help="seeds per run (default: 1)")
     bench.add_argument("--plots", metavar="DIR", help="write one PNG per scenario into DIR")
+    bench.add_argument(
+        "--sweeps", action="store_true",
+        help="RMSE against wind speed (wind-path) and payload mass (payload-path)",
+    )  # fmt: skip
     bench.add_argument(
         "--markdown", metavar="FILE", help="also write every table (and the plots) as Markdown"
     )

@@ -75,3 +75,14 @@ def test_a_broken_scenario_is_refused_with_its_field(tmp_path):
         load_scenario(bad)
     with pytest.raises(MissionError, match="no scenario 'nope'"):
         load_scenario("nope")
+
+
+def test_sweeps_vary_only_their_knob(tmp_path):
+    from groundctl.bench.sweeps import SWEEPS, format_sweep, plot_sweep, run_sweep
+
+    runs = run_sweep("wind", ["px4-pid"], "published", truncate=6.0)
+    assert [v for v, _ in runs] == list(SWEEPS["wind"][2])
+    rmse = [r.rmse_m for _, r in runs]
+    assert rmse[-1] > rmse[0]  # PX4-PID has no disturbance estimate: more wind, more error
+    assert "| px4-pid |" in format_sweep("wind", runs)
+    assert plot_sweep("wind", runs, tmp_path).stat().st_size > 0
