@@ -36,6 +36,10 @@ def measure_step_cost(name: str, steps: int = 10_000, warmup: int = 500) -> Step
     )
 
 
+PAPER_NLMPC_S, PAPER_CFO_S = 3.58, 1.68
+"""The paper's simulation times for the same run, NLMPC against CFO-MCPCC."""
+
+
 def format_table(costs: list[StepCost]) -> str:
     """The table ``make bench`` prints."""
     cfo = next((c for c in costs if c.controller == "cfo-mcpcc"), None)
@@ -48,5 +52,12 @@ def format_table(costs: list[StepCost]) -> str:
         lines.append(
             f"{c.controller:<12} {c.rate_hz:8.0f} {c.steps:7d} {c.median_us:10.1f} "
             f"{c.p99_us:9.1f} {c.budget_fraction:9.2%} {ratio:>7}"
+        )
+    nlmpc = next((c for c in costs if c.controller == "nlmpc"), None)
+    if cfo is not None and nlmpc is not None:
+        lines.append(
+            f"\nNLMPC costs {nlmpc.median_us / cfo.median_us:.2f}× CFO-MCPCC per step here; the "
+            f"paper reports {PAPER_NLMPC_S:g} s vs {PAPER_CFO_S:g} s of simulation time "
+            f"({PAPER_NLMPC_S / PAPER_CFO_S:.2f}×)."
         )
     return "\n".join(lines)
