@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import signal
 import socket
 import subprocess
@@ -157,7 +158,7 @@ class ProgressLine:
         self.last_tick = now
         if t < self.next:
             return
-        self.next = t + 1.0
+        self.next = math.floor(t) + 1.0  # on whole seconds of mission time
         error = float(((sample.position - reference.position) ** 2).sum() ** 0.5)
         altitude = -float(sample.position[2])
         print(

@@ -11,6 +11,7 @@ tells the two apart.
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -113,7 +114,8 @@ def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
     )
     assert code == 0, f"{out}\n{err[-3000:]}"
     assert "cfo-mcpcc" in out and "completed" in out  # the metrics table
-    assert "t  10.0/" in err  # progress while flying
+    progress = re.findall(r"cfo-mcpcc +t +(\d+)\.\d/37\.6 s", err)  # a line a second
+    assert len(progress) >= 30 and int(progress[-1]) >= 36
     (folder,) = flight_folders(tmp_path)
     for name in ARTEFACTS:
         assert (folder / name).stat().st_size > 0, name
