@@ -161,7 +161,12 @@ class PoseTracker:
     def stats(self, now: float | None = None) -> MocapStats:
         now = time.monotonic() if now is None else now
         with self.lock:
-            recent = [t for t in self.arrivals if now - t <= 1.0]
+            recent = []  # newest first, stopping at a second old: this runs every tick
+            for t in reversed(self.arrivals):
+                if now - t > 1.0:
+                    break
+                recent.append(t)
+            recent.reverse()
             gaps = np.diff(recent) if len(recent) > 2 else np.zeros(0)
             age = math.inf if self.latest_good is None else now - self.latest_good.received
             return MocapStats(
