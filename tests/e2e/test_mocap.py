@@ -30,12 +30,15 @@ def test_motioncapture_and_our_client_read_the_same_stream(start_bridge):
     command = free_udp_port()
     bridge = start_bridge(*mocap_args(120.0, command, "--mocap-data-port", "1511"))
 
+    latencies: list[float] = []
+
     async def read() -> tuple[NatNetSource, MotionCaptureSource, float]:
         ours = NatNetSource("127.0.0.1", "vehicle", command)
         await ours.start(timeout=60)  # the first sim-bridge on a machine compiles first
         lib = MotionCaptureSource("optitrack", "127.0.0.1", "vehicle", command)
         await lib.start(timeout=10)
         await asyncio.sleep(0.5)
+        ours.tracker.listeners.append(lambda sample: latencies.append(sample.latency))
         counts = (ours.tracker.received, lib.tracker.received)
         began = time.monotonic()
         await asyncio.sleep(5.0)
@@ -60,8 +63,9 @@ def test_motioncapture_and_our_client_read_the_same_stream(start_bridge):
     assert our_rate == pytest.approx(120.0, rel=0.05)
     assert lib_rate == pytest.approx(120.0, rel=0.05)
     # NatNet's own fields: the configured 5 ms plus the age of the newest simulated pose
-    # (the vehicle publishes every 2 ms; more if it is catching up after a stall)
-    assert 0.005 - 1e-6 <= ours.latest().latency < 0.005 + 0.02
+    # (the vehicle publishes every 2 ms), more only while it catches up after a stall
+    assert min(latencies) >= 0.005 - 1e-6
+    assert 0.005 <= float(np.median(latencies)) < 0.005 + 0.0025
 
 
 def test_forwarded_mocap_is_the_vehicles_position_when_vision_is_enabled(start_bridge):
