@@ -241,6 +241,25 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _console(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from groundctl.console.app import ConsoleApp
+    from groundctl.console.runtime import ConsoleRuntime, mavsdk_log_to
+
+    if args.sim and args.connect_given:
+        print("groundctl console: --sim starts its own vehicle; drop --connect", file=sys.stderr)
+        return 2
+    sys.setswitchinterval(0.001)  # the flight thread gets the GIL back within 1 ms
+    runtime = ConsoleRuntime(
+        args.connect, args.mocap, Path(args.log_dir), args.position_source,
+        sim_vehicle=args.vehicle if args.sim else None,
+    )  # fmt: skip
+    with mavsdk_log_to(runtime.say):
+        ConsoleApp(runtime, Path(args.missions), auto_connect=not args.no_connect).run()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="groundctl",
@@ -332,6 +351,32 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
     fly.set_defaults(run=_fly)
 
+    console = commands.add_parser(
+        "console", help="the operator console (Textual); --sim flies sim-bridge in loopback"
+    )
+    console.add_argument(
+        "--sim", action="store_true", help="start sim-bridge in loopback, with a disturbance panel"
+    )
+    console.add_argument(
+        "--connect", default=None, metavar="URL",
+        help="MAVSDK URL of the vehicle (default: udpin://127.0.0.1:14540)",
+    )  # fmt: skip
+    console.add_argument(
+        "--mocap", default="natnet://127.0.0.1", metavar="URL",
+        help="natnet://, optitrack://, vicon://, qualisys:// or vrpn://HOST",
+    )  # fmt: skip
+    console.add_argument(
+        "--position-source", choices=("mocap", "telemetry"), default="mocap",
+        help="close the loop on mocap (default) or the vehicle's LOCAL_POSITION_NED",
+    )  # fmt: skip
+    console.add_argument("--vehicle", default="standard", help="sim-bridge preset (--sim)")
+    console.add_argument("--missions", default="missions", help="mission folder to pick from")
+    console.add_argument("--log-dir", default="logs", help="where flight folders go")
+    console.add_argument(
+        "--no-connect", action="store_true", help="wait for the c key instead of connecting"
+    )
+    console.set_defaults(run=_console)
+
     demo = commands.add_parser("demo", help="fly every controller on the design model")
     demo.add_argument(
         "--controllers",
@@ -347,6 +392,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``groundctl`` console script."""
     args = build_parser().parse_args(argv)
+    if args.command == "console":
+        args.connect_given = args.connect is not None
+        args.connect = args.connect or "udpin://127.0.0.1:14540"
     try:
         result: int = args.run(args)
     except ConfigError as exc:

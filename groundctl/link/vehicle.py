@@ -9,6 +9,7 @@ thread pool (that stalled control ticks by 60–100 ms).
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -53,6 +54,15 @@ class TelemetrySnapshot:
     attitude_time: float = -math.inf
     battery_voltage: float = math.nan
     battery_percent: float = math.nan
+    armable: bool = False
+    """PX4's pre-arm checks pass."""
+    local_position_ok: bool = False
+    heartbeat_time: float = -math.inf
+    messages: int = 0
+    """Telemetry messages received (every kind groundctl subscribes to)."""
+    uplink_loss: float = math.nan
+    """Fraction of groundctl's packets the vehicle lost or could not parse, as it
+    reports in SYS_STATUS.drop_rate_comm."""
 
 
 TELEMETRY_COLUMNS = [
@@ -74,6 +84,7 @@ class VehicleLink:
         from mavsdk.asyncio.plugins.action import ActionAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
         from mavsdk.asyncio.plugins.param import ParamAsync
+        from mavsdk.plugins.mavlink_direct import MavlinkDirect
         from mavsdk.plugins.telemetry import Telemetry
 
         self.system = system
@@ -88,6 +99,8 @@ class VehicleLink:
         self._lock = threading.Lock()
         self._snapshot = TelemetrySnapshot()
         self._handles: list[tuple[str, Any]] = []
+        self._direct = MavlinkDirect(system._system)
+        self._direct_handles: list[Any] = []
         self.position_arrivals: deque[float] = deque(maxlen=512)
 
     # -- telemetry ---------------------------------------------------------------------
@@ -103,17 +116,38 @@ class VehicleLink:
                 battery_voltage=float(b.voltage_v), battery_percent=float(b.remaining_percent)
             ),
             "status_text": lambda s: self.on_event(f"vehicle says [{s.type.name}] {s.text}"),
+            "health": lambda h: self._update(
+                armable=bool(h.is_armable), local_position_ok=bool(h.is_local_position_ok)
+            ),
         }
         for name, handler in subscriptions.items():
             subscribe = getattr(self._telemetry, f"subscribe_{name}")
             self._handles.append(
                 (name, subscribe(lambda data, _user, handler=handler: self._guarded(handler, data)))
             )
+        for message, handler in (("HEARTBEAT", self._on_heartbeat),
+                                 ("SYS_STATUS", self._on_sys_status)):  # fmt: skip
+            self._direct_handles.append(
+                self._direct.subscribe_message(
+                    message, lambda m, _user, handler=handler: self._guarded(handler, m)
+                )
+            )
 
     def stop(self) -> None:
         for name, handle in self._handles:
             getattr(self._telemetry, f"unsubscribe_{name}")(handle)
         self._handles.clear()
+        for handle in self._direct_handles:
+            self._direct.unsubscribe_message(handle)
+        self._direct_handles.clear()
+
+    def _on_heartbeat(self, message: Any) -> None:
+        if message.component_id == 1:  # the autopilot's, not a camera's or the GCS's
+            self._update(heartbeat_time=time.monotonic())
+
+    def _on_sys_status(self, message: Any) -> None:
+        drop = json.loads(message.fields_json).get("drop_rate_comm", 0)
+        self._update(uplink_loss=float(drop) / 10000.0)
 
     def _guarded(self, handler: Callable[[Any], None], data: Any) -> None:
         try:  # an exception must not escape into MAVSDK's thread
@@ -123,7 +157,12 @@ class VehicleLink:
 
     def _update(self, **values: Any) -> TelemetrySnapshot:
         with self._lock:
-            self._snapshot = replace(self._snapshot, received=time.monotonic(), **values)
+            self._snapshot = replace(
+                self._snapshot,
+                received=time.monotonic(),
+                messages=self._snapshot.messages + 1,
+                **values,
+            )
             return self._snapshot
 
     def _on_position(self, pv: Any) -> None:
@@ -156,6 +195,10 @@ class VehicleLink:
     def snapshot(self) -> TelemetrySnapshot:
         with self._lock:
             return self._snapshot
+
+    def heartbeat_age(self, now: float | None = None) -> float:
+        """s since the autopilot's last HEARTBEAT (inf: none yet)."""
+        return (time.monotonic() if now is None else now) - self.snapshot().heartbeat_time
 
     def link_age(self, now: float | None = None) -> float:
         """s since the newest telemetry message of any kind."""
@@ -202,10 +245,21 @@ class VehicleLink:
         """Stop the setpoint stream and leave OFFBOARD: PX4 holds position."""
         return await self._command("offboard stop (hold)", self.offboard.stop)
 
-    async def set_param(self, name: str, value: float) -> CommandResult:
+    async def set_param(self, name: str, value: float, integer: bool = False) -> CommandResult:
+        if integer:
+            return await self._command(
+                f"set {name} = {int(value)}", lambda: self.param.set_param_int(name, int(value))
+            )
         return await self._command(
             f"set {name} = {value:g}", lambda: self.param.set_param_float(name, float(value))
         )
+
+    async def all_params(self) -> dict[str, tuple[float, bool]]:
+        """Every parameter: name → (value, is_integer)."""
+        params = await self.param.get_all_params()
+        values = {p.name: (float(p.value), True) for p in params.int_params}
+        values |= {p.name: (float(p.value), False) for p in params.float_params}
+        return dict(sorted(values.items()))
 
     def send_attitude(self, roll: float, pitch: float, yaw: float, thrust: float) -> None:
         """Attitude (rad) + normalised thrust setpoint; MAVSDK re-sends it at 20 Hz."""

@@ -315,6 +315,12 @@ def _disturbance(reader: FieldReader, item: dict[str, Any], i: int) -> Disturban
     return Disturbance(at, tuple(params), ", ".join(said))
 
 
+def parse_disturbance(item: dict[str, Any], source: str) -> Disturbance:
+    """One disturbance given as a table's fields (the console's live panel), checked
+    as a mission's ``[[disturbance]]`` is."""
+    return _disturbance(FieldReader("", source), item, 0)
+
+
 def parse_mission(text: str, source: str = "<mission>") -> Mission:
     """Validate a mission file's text; raises :class:`MissionError`."""
     reader = FieldReader(text, source)

@@ -56,8 +56,26 @@ class FlightControls:
     """Force disarm now."""
 
 
-Progress = Callable[[float, float, PoseSample, Reference, float], None]
-"""``(t, duration, sample, reference, pose_rate)`` once per tick."""
+@dataclass(frozen=True)
+class TickRecord:
+    """What one control tick saw and did, for whoever watches the flight (the CLI's
+    progress line, the console's plots and loop health)."""
+
+    t: float
+    """s of mission time (the tick's scheduled time)."""
+    duration: float
+    sample: PoseSample
+    reference: Reference
+    pose_rate: float
+    output: Any
+    """The controller's output (setpoint and internals, e.g. f̂)."""
+    late: float
+    """s the tick ran after its deadline."""
+    dt: float
+
+
+Progress = Callable[[TickRecord], None]
+"""Called once per tick, on the control loop: it must return at once."""
 
 
 @dataclass(frozen=True)
@@ -148,15 +166,21 @@ async def fly(
         )  # fmt: skip
 
     previous_event, previous_position = link.on_event, link.on_position
-    link.on_event = lambda text: (log.event(text), previous_event(text))  # type: ignore[func-returns-value]
+
+    def tell(text: str) -> None:
+        """Into the flight's events.log and on to whoever watches (CLI, console)."""
+        log.event(text)
+        previous_event(text)
+
+    link.on_event = tell
     link.on_position = on_telemetry
-    log.event(
+    tell(
         f"mission {mission.source}, controller {name} at {rate:g} Hz "
         f"({'mission' if name in mission.controller_configs else 'published'} gains), "
         f"pose from {opts.position_source}"
     )
     if mission.disturbances and not opts.apply_disturbances:
-        log.event(f"{len(mission.disturbances)} scheduled disturbances not applied: not a sim")
+        tell(f"{len(mission.disturbances)} scheduled disturbances not applied: not a sim")
     streaming = False
     reason: str | None = None
     window = mission.tracking_window()
@@ -197,7 +221,7 @@ async def fly(
                 break
             while schedule and schedule[0].at <= t:
                 change = schedule.pop(0)
-                log.event(f"disturbance at {change.at:g} s: {change.summary}")
+                tell(f"disturbance at {change.at:g} s: {change.summary}")
                 changes.append(asyncio.ensure_future(_set_params(link, change.params)))
             sample = source.latest()
             stats = source.stats()
@@ -220,7 +244,8 @@ async def fly(
             link.send_attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust)
             _log_tick(log, t, now, sample, stats.rate_hz, reference, out, late, step_us, 0)
             if progress is not None:
-                progress(t, trajectory.duration, sample, reference, stats.rate_hz)
+                progress(TickRecord(t, trajectory.duration, sample, reference, stats.rate_hz,
+                                    out, late, dt))  # fmt: skip
             deadline += dt
             behind = time.monotonic() - deadline
             if behind > 0:
@@ -233,16 +258,16 @@ async def fly(
             await asyncio.sleep(deadline - time.monotonic())
         await asyncio.gather(*changes)
         if reason == "operator kill":
-            log.event("KILL: force disarm")
+            tell("KILL: force disarm")
             streaming = False
             await link.kill()
         elif reason is None:
-            log.event("trajectory complete: landing")
+            tell("trajectory complete: landing")
             await link.stop_offboard()
             streaming = False
             await link.land()
         else:
-            log.event(f"GUARD: {reason}: hold, then land in {guard.land_after_hold:g} s")
+            tell(f"GUARD: {reason}: hold, then land in {guard.land_after_hold:g} s")
             await link.stop_offboard()
             streaming = False
             try:
@@ -250,12 +275,12 @@ async def fly(
             except TimeoutError:
                 await link.land()
             else:
-                log.event("KILL: force disarm")
+                tell("KILL: force disarm")
                 await link.kill()
         if not await _wait_disarmed(link, controls, opts.disarm_timeout):
-            log.event(f"still armed {opts.disarm_timeout:g} s after the flight")
+            tell(f"still armed {opts.disarm_timeout:g} s after the flight")
         else:
-            log.event("landed and disarmed")
+            tell("landed and disarmed")
         metrics = _metrics(log, name, mission, rate, reason, window, source)
         log.write_json("metrics.json", metrics)
         try:
@@ -263,17 +288,17 @@ async def fly(
 
             plot_flight(log.folder, f"{mission.name}: {name}", window)
         except Exception as err:  # plots are a convenience; the data is already safe
-            log.event(f"plots failed: {err!r}")
+            tell(f"plots failed: {err!r}")
         return FlightResult(reason is None, reason or "completed", log.folder, metrics)
     except BaseException as err:
-        log.event(f"ERROR: {type(err).__name__}: {err}")
+        tell(f"ERROR: {type(err).__name__}: {err}")
         raise
     finally:
         if streaming:  # an exception mid-offboard: let PX4's failsafe take over
             try:
                 await asyncio.shield(link.stop_offboard())
             except BaseException:  # the link may be gone; nothing else to do
-                log.event("offboard stop failed after an error")
+                tell("offboard stop failed after an error")
         link.on_event, link.on_position = previous_event, previous_position
         telemetry_csv.close()
         log.close()

@@ -11,17 +11,24 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from groundctl.control.types import KnownModel, Reference
+from groundctl.control.types import KnownModel
 from groundctl.link.vehicle import TelemetryPoseSource, VehicleLink
 from groundctl.link.vision import VisionForwarder
 from groundctl.mission.schema import Mission
 from groundctl.mocap.open import open_source
-from groundctl.mocap.source import MocapSource, PoseSample
-from groundctl.runtime.flight import FlightControls, FlightOptions, FlightResult, fly
+from groundctl.mocap.source import MocapSource
+from groundctl.runtime.flight import (
+    FlightControls,
+    FlightOptions,
+    FlightResult,
+    TickRecord,
+    fly,
+)
 
 
 def free_udp_port() -> int:
@@ -31,12 +38,12 @@ def free_udp_port() -> int:
 
 
 @contextlib.contextmanager
-def sim_bridge(mission: Mission, mocap: bool = True) -> Iterator[tuple[str, str]]:
-    """sim-bridge in loopback for this mission: yields (MAVSDK URL, mocap URL). With
-    ``mocap`` the vehicle fuses the NatNet pose groundctl forwards (EKF2_EV_CTRL 3)."""
+def sim_bridge(vehicle: str, mocap: bool = True) -> Iterator[tuple[str, str]]:
+    """sim-bridge in loopback with this vehicle preset: yields (MAVSDK URL, mocap URL).
+    With ``mocap`` the vehicle fuses the NatNet pose groundctl forwards (EKF2_EV_CTRL 3)."""
     api, command, data = free_udp_port(), free_udp_port(), free_udp_port()
     args = [
-        sys.executable, "-m", "sim_bridge.cli", "--quiet", "--vehicle", mission.vehicle,
+        sys.executable, "-m", "sim_bridge.cli", "--quiet", "--vehicle", vehicle,
         "--mavlink", f"udpout:127.0.0.1:{api}", "--gcs", "none",
     ]  # fmt: skip
     if mocap:
@@ -92,24 +99,28 @@ async def _ready(link: VehicleLink, timeout: float, need_position: bool) -> None
         ) from None
 
 
-async def run_flight(
-    mission: Mission,
-    model: KnownModel,
+@dataclass
+class VehicleSession:
+    """A connected vehicle with its pose source and mocap forwarding running."""
+
+    system: Any
+    link: VehicleLink
+    source: MocapSource
+    forwarder: VisionForwarder | None
+
+
+@contextlib.asynccontextmanager
+async def vehicle_session(
     connect_url: str,
     mocap_url: str,
-    log_root: Path,
-    options: FlightOptions,
+    position_source: str,
+    say: Callable[[str], None],
     timeout: float = 60.0,
-    progress: Any = None,
-    controls: FlightControls | None = None,
-    events: TextIO | None = None,
-) -> FlightResult:
-    """One flight: pose source, link, mocap forwarding, :func:`fly`."""
-    say = (
-        (lambda text: print(f"  {text}", file=events, flush=True)) if events else (lambda _t: None)
-    )
+) -> AsyncIterator[VehicleSession]:
+    """Open the pose source, connect, subscribe telemetry and forward mocap to the
+    vehicle (50 Hz); everything is stopped again on the way out."""
     mocap: MocapSource | None = None
-    if options.position_source == "mocap":
+    if position_source == "mocap":
         mocap = open_source(mocap_url, "vehicle")
         await mocap.start(timeout=timeout)
     try:
@@ -127,10 +138,7 @@ async def run_flight(
                     await source.start(timeout=timeout)
                 else:
                     source = mocap
-                await _ready(link, timeout, need_position=True)
-                return await fly(
-                    mission, link, source, model, log_root, options, controls, progress
-                )
+                yield VehicleSession(system, link, source, forwarder)
             finally:
                 if forwarder is not None:
                     await forwarder.stop()
@@ -138,6 +146,31 @@ async def run_flight(
     finally:
         if mocap is not None:
             await mocap.stop()
+
+
+async def run_flight(
+    mission: Mission,
+    model: KnownModel,
+    connect_url: str,
+    mocap_url: str,
+    log_root: Path,
+    options: FlightOptions,
+    timeout: float = 60.0,
+    progress: Any = None,
+    controls: FlightControls | None = None,
+    events: TextIO | None = None,
+) -> FlightResult:
+    """One flight: a :func:`vehicle_session`, READY, :func:`fly`."""
+    say = (
+        (lambda text: print(f"  {text}", file=events, flush=True)) if events else (lambda _t: None)
+    )
+    async with vehicle_session(
+        connect_url, mocap_url, options.position_source, say, timeout
+    ) as session:
+        await _ready(session.link, timeout, need_position=True)
+        return await fly(
+            mission, session.link, session.source, model, log_root, options, controls, progress
+        )
 
 
 class ProgressLine:
@@ -150,9 +183,9 @@ class ProgressLine:
         self.worst_late = 0.0
         self.last_tick = time.monotonic()
 
-    def __call__(
-        self, t: float, total: float, sample: PoseSample, reference: Reference, rate: float
-    ) -> None:
+    def __call__(self, tick: TickRecord) -> None:
+        t, total, sample, reference = tick.t, tick.duration, tick.sample, tick.reference
+        rate = tick.pose_rate
         now = time.monotonic()
         self.worst_late = max(self.worst_late, now - self.last_tick)
         self.last_tick = now
@@ -211,7 +244,7 @@ def fly_command(
     for name in controllers:
         print(f"{mission.name}: flying {name}", file=out, flush=True)
         if sim:
-            with sim_bridge(mission, mocap=position_source == "mocap") as (link, pose):
+            with sim_bridge(mission.vehicle, mocap=position_source == "mocap") as (link, pose):
                 result = asyncio.run(one(name, link, pose))
         else:
             result = asyncio.run(one(name, connect_url, mocap_url))

@@ -1,0 +1,411 @@
+"""The console's flight runtime: the same session, flight loop and guard as
+``groundctl fly``, on an asyncio loop in its own thread, so drawing the screen never
+delays a control tick. The app calls the methods below from its own loop; each hands
+the work to the runtime's loop and returns at once; :meth:`ConsoleRuntime.view` copies
+out what the screen shows."""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Coroutine, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from groundctl.console.status import LoopStats
+from groundctl.link.vehicle import TelemetrySnapshot
+from groundctl.mission.schema import Disturbance, Mission
+from groundctl.mocap.source import MocapStats
+from groundctl.runtime.flight import FlightControls, FlightOptions, FlightResult, TickRecord, fly
+from groundctl.runtime.session import VehicleSession, sim_bridge, vehicle_session
+
+PLOT_WINDOW = 20.0
+"""s of flight kept for the plots."""
+
+SERIES = (
+    "t", "x", "y", "z", "x_ref", "y_ref", "z_ref", "vx", "vy", "vz",
+    "f_x", "f_y", "f_z", "roll", "pitch", "yaw", "thrust",
+)  # fmt: skip
+"""Per-tick values kept for the plots and the live state panel (NED, m, m/s, m/s², rad)."""
+
+
+@dataclass
+class FlightState:
+    mission: str
+    controller: str
+    started: float
+    t: float = 0.0
+    duration: float = 0.0
+    result: FlightResult | None = None
+    failsafe: str | None = None
+    error: str | None = None
+
+
+@dataclass(frozen=True)
+class RuntimeView:
+    """A consistent copy of everything the screen draws."""
+
+    connected: bool
+    connecting: bool
+    sim: bool
+    telemetry: TelemetrySnapshot
+    heartbeat_age: float
+    mocap: MocapStats | None
+    tracked: bool
+    forwarded: int
+    forward_rate: float
+    loop_rate: float
+    loop_jitter: float
+    loop_overruns: int
+    flight: FlightState | None
+    series: dict[str, np.ndarray] = field(default_factory=dict)
+    events: tuple[tuple[float, str], ...] = ()
+    """(time.monotonic(), text), oldest first."""
+    origin: float = 0.0
+    """time.monotonic() the console started (event times are shown from it)."""
+
+
+class ConsoleRuntime:
+    """Connect (starting sim-bridge in loopback with ``sim_vehicle``), then arm, fly
+    missions, abort, kill and set parameters on request."""
+
+    def __init__(
+        self,
+        connect_url: str,
+        mocap_url: str,
+        log_root: Path,
+        position_source: str = "mocap",
+        sim_vehicle: str | None = None,
+        timeout: float = 60.0,
+    ) -> None:
+        self.connect_url = connect_url
+        self.mocap_url = mocap_url
+        self.log_root = log_root
+        self.position_source = position_source
+        self.sim_vehicle = sim_vehicle
+        self.timeout = timeout
+        self.loop = asyncio.new_event_loop()
+        self.thread = threading.Thread(target=self.loop.run_forever, name="flight", daemon=True)
+        self.session: VehicleSession | None = None
+        self.connecting = False
+        self._exit: contextlib.AsyncExitStack | None = None
+        self._sim: contextlib.ExitStack | None = None
+        self._lock = threading.Lock()
+        self._event_lock = threading.Lock()
+        self.origin = time.monotonic()
+        self._events: deque[tuple[float, str]] = deque(maxlen=500)
+        self._ticks: deque[tuple[float, ...]] = deque(maxlen=int(PLOT_WINDOW * 250))
+        self.loop_stats = LoopStats()
+        self.flight: FlightState | None = None
+        self.controls: FlightControls | None = None
+        self._flight_task: asyncio.Future[Any] | None = None
+        self._forward_marks: deque[tuple[float, int]] = deque(maxlen=50)
+
+    # -- plumbing ----------------------------------------------------------------------
+    def start(self) -> None:
+        self.thread.start()
+
+    def submit(self, work: Coroutine[Any, Any, Any]) -> concurrent.futures.Future[Any]:
+        """Run ``work`` on the flight loop; failures land in the message log."""
+        future = asyncio.run_coroutine_threadsafe(work, self.loop)
+
+        def report(done: concurrent.futures.Future[Any]) -> None:
+            if not done.cancelled() and done.exception() is not None:
+                err = done.exception()
+                self.say(f"ERROR: {type(err).__name__}: {err}")
+
+        future.add_done_callback(report)
+        return future
+
+    def say(self, text: str) -> None:
+        """Into the message log (from any thread)."""
+        with self._event_lock:
+            self._events.append((time.monotonic(), text))
+
+    @property
+    def connected(self) -> bool:
+        return self.session is not None
+
+    @property
+    def flying(self) -> bool:
+        return self._flight_task is not None and not self._flight_task.done()
+
+    # -- connection --------------------------------------------------------------------
+    def connect(self) -> concurrent.futures.Future[Any]:
+        return self.submit(self._connect())
+
+    async def _connect(self) -> None:
+        if self.session is not None or self.connecting:
+            self.say("already connected" if self.session else "already connecting")
+            return
+        self.connecting = True
+        try:
+            connect_url, mocap_url = self.connect_url, self.mocap_url
+            if self.sim_vehicle is not None and self._sim is None:
+                self.say(f"starting sim-bridge ({self.sim_vehicle}) in loopback")
+                sim = contextlib.ExitStack()
+                urls = sim.enter_context(
+                    sim_bridge(self.sim_vehicle, mocap=self.position_source == "mocap")
+                )
+                self._sim = sim
+                self.sim_urls = urls
+            if self._sim is not None:
+                connect_url, mocap_url = self.sim_urls
+            self.say(f"connecting to {connect_url}, pose from {self.position_source}")
+            stack = contextlib.AsyncExitStack()
+            self.session = await stack.enter_async_context(
+                vehicle_session(
+                    connect_url, mocap_url, self.position_source, self.say, self.timeout
+                )
+            )
+            self._exit = stack
+            self.say("connected")
+        finally:
+            self.connecting = False
+
+    def stop_sim(self) -> None:
+        """Stop sim-bridge (the vehicle goes silent: the console must say COMM LOST)."""
+        if self._sim is not None:
+            self._sim.close()
+            self._sim = None
+            self.say("sim-bridge stopped")
+
+    def close(self, timeout: float = 15.0) -> None:
+        """Abort a flight in progress, disconnect, stop sim-bridge and the loop."""
+        if self.flying:
+            self.abort()
+            with contextlib.suppress(Exception):
+                self._wait_flight(timeout)
+
+        async def shut() -> None:
+            if self._exit is not None:
+                await self._exit.aclose()
+                self._exit = None
+                self.session = None
+
+        if self.thread.is_alive():
+            with contextlib.suppress(Exception):
+                asyncio.run_coroutine_threadsafe(shut(), self.loop).result(timeout)
+            self.loop.call_soon_threadsafe(self.loop.stop)
+            self.thread.join(timeout)
+        self.stop_sim()
+
+    def _wait_flight(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while self.flying and time.monotonic() < deadline:
+            time.sleep(0.05)
+
+    # -- commands ----------------------------------------------------------------------
+    def _need_link(self) -> VehicleSession | None:
+        if self.session is None:
+            self.say("not connected: press c")
+        return self.session
+
+    def command(self, name: str) -> None:
+        """``arm``, ``disarm``, ``takeoff``, ``land`` or ``hold``: one MAVSDK action."""
+        session = self._need_link()
+        if session is None:
+            return
+        if self.flying and name != "land":
+            self.say(f"{name}: a mission is flying; abort it first (x)")
+            return
+        self.submit(getattr(session.link, name)())
+
+    def kill(self) -> None:
+        """Force disarm now (in the air too). During a mission the flight loop does it,
+        so it stops streaming first."""
+        session = self._need_link()
+        if session is None:
+            return
+        if self.flying and self.controls is not None:
+            self.loop.call_soon_threadsafe(self.controls.kill.set)
+        else:
+            self.submit(session.link.kill())
+
+    def abort(self) -> None:
+        if self.flying and self.controls is not None:
+            self.say("abort: hold, then land")
+            self.loop.call_soon_threadsafe(self.controls.abort.set)
+        else:
+            self.say("abort: no mission is flying")
+
+    def set_param(self, name: str, value: float, integer: bool) -> concurrent.futures.Future[Any]:
+        session = self._need_link()
+        if session is None:
+            raise ConnectionError("not connected")
+        return self.submit(session.link.set_param(name, value, integer))
+
+    def params(self) -> concurrent.futures.Future[Any]:
+        session = self._need_link()
+        if session is None:
+            raise ConnectionError("not connected")
+        return self.submit(session.link.all_params())
+
+    def apply(self, change: Disturbance) -> None:
+        """A live change of the simulated world (SIM_* parameters, in order)."""
+        session = self._need_link()
+        if session is None:
+            return
+        if self.sim_vehicle is None:
+            self.say("disturbances apply to the simulator only (--sim)")
+            return
+        self.say(f"sim: {change.summary or 'change'}")
+
+        async def set_all() -> None:
+            for name, value in change.params:
+                await session.link.set_param(name, value)
+
+        self.submit(set_all())
+
+    def later(self, delay: float, call: Callable[[], None]) -> None:
+        self.loop.call_soon_threadsafe(self.loop.call_later, delay, call)
+
+    # -- missions ----------------------------------------------------------------------
+    def start_mission(self, mission: Mission, controller: str) -> bool:
+        session = self._need_link()
+        if session is None:
+            return False
+        if self.flying:
+            self.say("a mission is already flying")
+            return False
+        with self._lock:
+            self._ticks.clear()
+        self.loop_stats = LoopStats()
+        self.flight = FlightState(mission.name, controller, time.monotonic())
+        self.say(f"mission {mission.name} with {controller}: arming")
+        self._flight_task = self.submit(self._fly(session, mission, controller, self.flight))
+        return True
+
+    async def _fly(
+        self, session: VehicleSession, mission: Mission, controller: str, state: FlightState
+    ) -> None:
+        from sim_bridge.dynamics.vehicle import load_vehicle
+
+        self.controls = FlightControls()
+        model = load_vehicle(mission.vehicle).known_model()
+        options = FlightOptions(
+            controller, self.position_source, apply_disturbances=self.sim_vehicle is not None
+        )
+        link = session.link
+
+        def event(text: str) -> None:
+            if text.startswith("GUARD: "):
+                state.failsafe = text.removeprefix("GUARD: ")
+            self.say(text)
+
+        link.on_event = event
+        try:
+            result = await fly(
+                mission, link, session.source, model, self.log_root, options,
+                self.controls, self._on_tick,
+            )  # fmt: skip
+        except Exception as err:  # fly() has said why; keep it for the screen
+            state.error = f"{type(err).__name__}: {err}"
+            return
+        finally:
+            link.on_event = self.say
+            state.failsafe = None
+        state.result = result
+        m = result.metrics
+        self.say(f"flight {result.reason}: log {result.folder}")
+        if "rmse_m" in m:
+            self.say(
+                f"metrics: RMSE {m['rmse_m']:.4f} m, max |e| "
+                f"{', '.join(f'{e:.3f}' for e in m['max_err_m'])} m, "
+                f"success {'yes' if m.get('success') else 'no'}"
+            )
+
+    def _on_tick(self, tick: TickRecord) -> None:
+        """On the control loop: store and return."""
+        p, r = tick.sample.position, tick.reference.position
+        v, out = tick.sample.velocity, tick.output
+        from groundctl.control.rotations import euler_from_quat
+
+        roll, pitch, yaw = euler_from_quat(tick.sample.attitude)
+        f_hat = out.internals.f_hat
+        row = (
+            tick.t, p[0], p[1], p[2], r[0], r[1], r[2], v[0], v[1], v[2],
+            f_hat[0], f_hat[1], f_hat[2], roll, pitch, yaw, out.setpoint.thrust,
+        )  # fmt: skip
+        with self._lock:
+            self._ticks.append(tuple(float(x) for x in row))
+            self.loop_stats.add(tick.t, tick.late, tick.dt)
+        if self.flight is not None:
+            self.flight.t, self.flight.duration = tick.t, tick.duration
+
+    # -- the screen's copy ---------------------------------------------------------------
+    def view(self) -> RuntimeView:
+        now = time.monotonic()
+        session = self.session
+        with self._lock:
+            rows = list(self._ticks)
+            stats = self.loop_stats
+            loop = (stats.rate(), stats.jitter(), stats.overruns)
+        if rows and rows[-1][0] - rows[0][0] > PLOT_WINDOW:
+            newest = rows[-1][0]
+            rows = [row for row in rows if newest - row[0] <= PLOT_WINDOW]
+        columns = np.array(rows).T if rows else np.zeros((len(SERIES), 0))
+        series = dict(zip(SERIES, columns, strict=True))
+        mocap, tracked, forwarded, forward_rate = None, False, 0, 0.0
+        telemetry, heartbeat_age = TelemetrySnapshot(), float("inf")
+        if session is not None:
+            telemetry = session.link.snapshot()
+            heartbeat_age = session.link.heartbeat_age(now)
+            mocap = session.source.stats()
+            sample = session.source.latest()
+            tracked = sample is not None and sample.valid
+            if session.forwarder is not None:
+                forwarded = session.forwarder.stats.sent
+                self._forward_marks.append((now, forwarded))
+                first_t, first_n = self._forward_marks[0]
+                if now - first_t > 0.5:
+                    forward_rate = (forwarded - first_n) / (now - first_t)
+                while len(self._forward_marks) > 2 and now - self._forward_marks[0][0] > 2.0:
+                    self._forward_marks.popleft()
+        return RuntimeView(
+            connected=session is not None,
+            connecting=self.connecting,
+            sim=self.sim_vehicle is not None,
+            telemetry=telemetry,
+            heartbeat_age=heartbeat_age,
+            mocap=mocap,
+            tracked=tracked,
+            forwarded=forwarded,
+            forward_rate=forward_rate,
+            loop_rate=loop[0] if self.flying else 0.0,
+            loop_jitter=loop[1],
+            loop_overruns=loop[2],
+            flight=self.flight,
+            series=series,
+            events=self._copy_events(),
+            origin=self.origin,
+        )
+
+    def _copy_events(self) -> tuple[tuple[float, str], ...]:
+        with self._event_lock:
+            return tuple(self._events)
+
+
+@contextlib.contextmanager
+def mavsdk_log_to(say: Callable[[str], None]) -> Iterator[None]:
+    """MAVSDK's own log lines would scribble over the screen: its warnings and errors go
+    to the message log instead, the rest nowhere."""
+    from mavsdk.logging import LogLevel, log_subscribe, log_unsubscribe
+
+    def handler(level: Any, message: str, _file: Any, _line: int) -> bool:
+        if level in (LogLevel.WARN, LogLevel.ERROR):
+            say(f"mavsdk: {message}")
+        return True
+
+    log_subscribe(handler)
+    try:
+        yield
+    finally:
+        log_unsubscribe()
