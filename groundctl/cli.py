@@ -245,7 +245,7 @@ def _console(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from groundctl.console.app import ConsoleApp
-    from groundctl.console.runtime import ConsoleRuntime, mavsdk_log_to
+    from groundctl.console.runtime import ConsoleRuntime
 
     if args.sim and args.connect_given:
         print("groundctl console: --sim starts its own vehicle; drop --connect", file=sys.stderr)
@@ -255,8 +255,7 @@ def _console(args: argparse.Namespace) -> int:
         args.connect, args.mocap, Path(args.log_dir), args.position_source,
         sim_vehicle=args.vehicle if args.sim else None,
     )  # fmt: skip
-    with mavsdk_log_to(runtime.say):
-        ConsoleApp(runtime, Path(args.missions), auto_connect=not args.no_connect).run()
+    ConsoleApp(runtime, Path(args.missions), auto_connect=not args.no_connect).run()
     return 0
 
 

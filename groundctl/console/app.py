@@ -5,6 +5,7 @@ turns keys into its commands; the flight itself runs on the runtime's own thread
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import time
 from collections import deque
@@ -18,11 +19,12 @@ from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
 from textual.screen import ModalScreen
+from textual.timer import Timer
 from textual.widgets import DataTable, Input, OptionList, RichLog, Static
 from textual.widgets.option_list import Option
 from textual_plot import HiResMode, PlotWidget
 
-from groundctl.console.runtime import ConsoleRuntime, RuntimeView
+from groundctl.console.runtime import ConsoleRuntime, RuntimeView, mavsdk_log_to
 from groundctl.console.status import (
     FAN_LEVELS,
     GUST,
@@ -113,6 +115,7 @@ def banner_of(view: RuntimeView, guard: GuardLimits) -> Banner:
         connected=view.connected,
         heartbeat_age=view.heartbeat_age,
         armed=t.armed,
+        in_air=t.in_air,
         flight_mode=t.flight_mode,
         armable=t.armable,
         local_position_ok=t.local_position_ok,
@@ -440,6 +443,8 @@ class ConsoleApp(App[None]):
         self.unit = 0
         self.shown_events = 0
         self.frozen = False
+        self.refresh_timer: Timer | None = None
+        self._mavsdk_log = contextlib.ExitStack()
         self.draw_ms: deque[float] = deque(maxlen=100)
         """How long the newest redraws took, ms (the console reports it)."""
         self.last_view: RuntimeView | None = None
@@ -465,8 +470,9 @@ class ConsoleApp(App[None]):
         for plot in self.query(PlotWidget):
             plot.margin_top = 0
         if self.runtime is not None:
+            self._mavsdk_log.enter_context(mavsdk_log_to(self.runtime.say))
             self.runtime.start()
-            self.set_interval(self.refresh_s, self.tick, name="refresh")
+            self.refresh_timer = self.set_interval(self.refresh_s, self.tick, name="refresh")
             if self.auto_connect:
                 self.runtime.connect()
             self.tick()
@@ -648,5 +654,9 @@ class ConsoleApp(App[None]):
         self.exit()
 
     def on_unmount(self) -> None:
+        self.frozen = True  # no more redraws: the widgets are going
+        if self.refresh_timer is not None:
+            self.refresh_timer.stop()
         if self.runtime is not None:
             self.runtime.close()
+        self._mavsdk_log.close()

@@ -11,6 +11,7 @@ import concurrent.futures
 import contextlib
 import threading
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass, field
@@ -119,7 +120,9 @@ class ConsoleRuntime:
         def report(done: concurrent.futures.Future[Any]) -> None:
             if not done.cancelled() and done.exception() is not None:
                 err = done.exception()
-                self.say(f"ERROR: {type(err).__name__}: {err}")
+                where = traceback.extract_tb(err.__traceback__)[-1] if err.__traceback__ else None
+                at = f" (at {Path(where.filename).name}:{where.lineno})" if where else ""
+                self.say(f"ERROR: {type(err).__name__}: {err}{at}")
 
         future.add_done_callback(report)
         return future

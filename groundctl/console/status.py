@@ -52,6 +52,7 @@ class VehicleStatus:
     connected: bool
     heartbeat_age: float
     armed: bool = False
+    in_air: bool = False
     flight_mode: str = "UNKNOWN"
     armable: bool = False
     local_position_ok: bool = False
@@ -73,11 +74,12 @@ def flight_status(vehicle: VehicleStatus, mocap: tuple[Level, str] | None) -> Ba
             return Banner("FAILSAFE", vehicle.failsafe, Level.BAD)
         if vehicle.flight_mode == "LAND":
             return Banner("LANDING", "landing", Level.WARN)
-        if vehicle.flight_mode == "HOLD":
+        if vehicle.flight_mode == "HOLD" and vehicle.in_air:
             return Banner("HOLD", "holding position", Level.WARN)
         if vehicle.flight_mode == "OFFBOARD":
             return Banner("OFFBOARD", "groundctl is flying", Level.OK)
-        return Banner("ARMED", f"mode {vehicle.flight_mode}", Level.WARN)
+        where = "in the air" if vehicle.in_air else "on the ground"
+        return Banner("ARMED", f"{where}, mode {vehicle.flight_mode}", Level.WARN)
     reasons = []
     if not vehicle.armable:
         reasons.append("pre-arm checks fail")

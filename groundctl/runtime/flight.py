@@ -267,7 +267,8 @@ async def fly(
             streaming = False
             await link.land()
         else:
-            tell(f"GUARD: {reason}: hold, then land in {guard.land_after_hold:g} s")
+            who = "ABORT" if reason == "operator abort" else "GUARD"
+            tell(f"{who}: {reason}: hold, then land in {guard.land_after_hold:g} s")
             await link.stop_offboard()
             streaming = False
             try:

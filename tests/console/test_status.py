@@ -45,7 +45,13 @@ def test_banner_ready_and_every_not_ready_reason() -> None:
     [("OFFBOARD", "OFFBOARD"), ("HOLD", "HOLD"), ("LAND", "LANDING"), ("TAKEOFF", "ARMED")],
 )
 def test_banner_follows_the_armed_vehicles_mode(mode: str, state: str) -> None:
-    assert flight_status(with_(armed=True, flight_mode=mode), GOOD_MOCAP).state == state
+    flying = with_(armed=True, in_air=True, flight_mode=mode)
+    assert flight_status(flying, GOOD_MOCAP).state == state
+
+
+def test_armed_on_the_ground_is_armed_whatever_the_mode() -> None:
+    banner = flight_status(with_(armed=True, flight_mode="HOLD"), GOOD_MOCAP)
+    assert (banner.state, banner.detail) == ("ARMED", "on the ground, mode HOLD")
 
 
 def test_comm_lost_outranks_everything_and_failsafe_outranks_modes() -> None:
@@ -122,7 +128,7 @@ def test_param_assignment_is_validated() -> None:
         ("MC_ROLLRATE_P=0.9", "outside [0.01, 0.5]"),
         ("SIM_MOCAP_ON=0.5", "integer"),
     ]:
-        with pytest.raises(ValueError, match=said):
+        with pytest.raises(ValueError, match=re.escape(said)):
             parse_param_assignment(text, known, ranges)
 
 
