@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test lint format bench demo clean
+.PHONY: install test lint format bench demo screenshot clean
 
 install: $(STAMP)
 
@@ -34,8 +34,14 @@ bench: install
 	$(BIN)/groundctl bench all --gains published,mission,tuned --sweeps --step-cost --realtime \
 	    --plots docs/results --json docs/results/bench.json --markdown docs/results.md
 
+# The operator console on sim-bridge in loopback: s flies the circle under wind.
 demo: install
-	$(BIN)/groundctl demo
+	$(BIN)/groundctl console --sim
+
+# The README's screenshot, from the real console during a loopback flight.
+screenshot: install
+	$(BIN)/groundctl console --sim --headless --fly missions/circle-wind.toml \
+	    --screenshot docs/console.svg --screenshot-at 22 --quit-after-flight
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info

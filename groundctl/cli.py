@@ -244,18 +244,34 @@ def _demo(args: argparse.Namespace) -> int:
 def _console(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from groundctl.console.app import ConsoleApp
-    from groundctl.console.runtime import ConsoleRuntime
+    from groundctl.console.app import ConsoleApp, ConsoleScript
+    from groundctl.console.process import RuntimeProcess
+    from groundctl.mission.schema import MissionError, load_mission
 
     if args.sim and args.connect_given:
         print("groundctl console: --sim starts its own vehicle; drop --connect", file=sys.stderr)
         return 2
-    sys.setswitchinterval(0.001)  # the flight thread gets the GIL back within 1 ms
-    runtime = ConsoleRuntime(
+    try:
+        mission = load_mission(args.fly) if args.fly else None
+    except MissionError as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 2
+    script = ConsoleScript(
+        mission, args.controller, Path(args.screenshot) if args.screenshot else None,
+        args.screenshot_at, args.quit_after_flight,
+    )  # fmt: skip
+    runtime = RuntimeProcess(
         args.connect, args.mocap, Path(args.log_dir), args.position_source,
         sim_vehicle=args.vehicle if args.sim else None,
     )  # fmt: skip
-    ConsoleApp(runtime, Path(args.missions), auto_connect=not args.no_connect).run()
+    runtime.start()
+    app = ConsoleApp(runtime, Path(args.missions), auto_connect=not args.no_connect,
+                     refresh_s=1.0 / args.refresh_hz, script=script)  # fmt: skip
+    app.run(headless=args.headless)
+    flight = runtime.flight
+    if flight is not None and flight.result is not None:
+        print(f"{flight.mission} with {flight.controller}: {flight.result.reason}; "
+              f"log {flight.result.folder}")  # fmt: skip
     return 0
 
 
@@ -373,6 +389,25 @@ def build_parser() -> argparse.ArgumentParser:
     console.add_argument("--log-dir", default="logs", help="where flight folders go")
     console.add_argument(
         "--no-connect", action="store_true", help="wait for the c key instead of connecting"
+    )
+    console.add_argument(
+        "--refresh-hz", type=_positive, default=5.0, help="screen redraws a second (default 5)"
+    )
+    console.add_argument("--fly", metavar="MISSION", help="start this mission once READY")
+    console.add_argument(
+        "--controller", choices=list(CONTROLLERS), default=None, metavar="NAME",
+        help="with --fly: this controller instead of the mission's",
+    )  # fmt: skip
+    console.add_argument("--screenshot", metavar="SVG", help="save the screen during --fly")
+    console.add_argument(
+        "--screenshot-at", type=_positive, default=20.0, metavar="S",
+        help="mission time of --screenshot (default: 20 s)",
+    )  # fmt: skip
+    console.add_argument(
+        "--quit-after-flight", action="store_true", help="quit once the --fly flight has ended"
+    )
+    console.add_argument(
+        "--headless", action="store_true", help="draw nothing (scripted runs without a terminal)"
     )
     console.set_defaults(run=_console)
 

@@ -1,11 +1,10 @@
 """``groundctl console``: the operator's screen (Textual). It draws what
-:class:`~groundctl.console.runtime.ConsoleRuntime` reports, five times a second, and
+:class:`~groundctl.console.runtime.RuntimeProcess` reports, five times a second, and
 turns keys into its commands; the flight itself runs on the runtime's own thread."""
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import time
 from collections import deque
@@ -24,7 +23,8 @@ from textual.widgets import DataTable, Input, OptionList, RichLog, Static
 from textual.widgets.option_list import Option
 from textual_plot import HiResMode, PlotWidget
 
-from groundctl.console.runtime import ConsoleRuntime, RuntimeView, mavsdk_log_to
+from groundctl.console.process import RuntimeProcess
+from groundctl.console.runtime import RuntimeView
 from groundctl.console.status import (
     FAN_LEVELS,
     GUST,
@@ -50,7 +50,10 @@ BANNER_STYLES = {
     Level.BAD: "bold white on red",
     Level.OFF: "bold white on grey30",
 }
-AXES = (("x", "north"), ("y", "east"), ("z", "altitude"))
+PLOT_AXES = (("x", "north"), ("y", "east"), ("z", "altitude"), ("f", "f̂"))
+"""What the main plot shows, in the order ``v`` steps through them."""
+TALL = 34
+"""Rows from which the f̂ plot is shown as well, under the main one."""
 UNITS = ("m", "cm")
 PLOT_POINTS = 200
 """Samples per plotted line (the rest are skipped: a plot is about 100 pixels wide)."""
@@ -60,6 +63,19 @@ KEYS = (
     "[b reverse] ctrl+k ×2 KILL [/] [b]p[/]arams [b]d[/]isturb [b]v[/] axis [b]u[/]nits "
     "[b]q[/]uit"
 )
+
+
+@dataclass(frozen=True)
+class ConsoleScript:
+    """What ``groundctl console`` does by itself (scripted demos, screenshots, the
+    jitter measurement): fly a mission once READY, save the screen, quit after."""
+
+    fly: Mission | None = None
+    controller: str | None = None
+    screenshot: Path | None = None
+    screenshot_at: float = 20.0
+    """s of mission time."""
+    quit_after_flight: bool = False
 
 
 @dataclass(frozen=True)
@@ -102,6 +118,17 @@ def mission_summary(entry: MissionEntry) -> str:
 
 def _fmt(values: Any, scale: float = 1.0, digits: int = 2) -> str:
     return " ".join(f"{v * scale:+6.{digits}f}" if math.isfinite(v) else "   —  " for v in values)
+
+
+def _limits(lines: list[np.ndarray], least: float) -> tuple[float, float]:
+    """y limits that hold every line with a margin, at least ``least`` apart."""
+    values = np.concatenate(lines)
+    values = values[np.isfinite(values)]
+    if not len(values):
+        return 0.0, least
+    low, high = float(values.min()), float(values.max())
+    middle, half = (low + high) / 2, max(high - low, least) * 0.55
+    return middle - half, middle + half
 
 
 def banner_of(view: RuntimeView, guard: GuardLimits) -> Banner:
@@ -246,7 +273,7 @@ class ParamScreen(ModalScreen[None]):
 
     BINDINGS: ClassVar[list[BindingType]] = [("escape", "dismiss(None)", "Close")]
 
-    def __init__(self, runtime: ConsoleRuntime) -> None:
+    def __init__(self, runtime: RuntimeProcess) -> None:
         super().__init__()
         self.runtime = runtime
         self.known: dict[str, tuple[float, bool]] = {}
@@ -264,7 +291,7 @@ class ParamScreen(ModalScreen[None]):
         self.query_one(Input).focus()
         await self.reload()
 
-    async def reload(self) -> None:
+    async def reload(self, said: str = "") -> None:
         status = self.query_one("#param-status", Static)
         try:
             self.known = await asyncio.wrap_future(self.runtime.params())
@@ -276,7 +303,7 @@ class ParamScreen(ModalScreen[None]):
         for name, (value, integer) in self.known.items():
             table.add_row(name, f"{int(value)}" if integer else f"{value:g}",
                           "int" if integer else "float", key=name)  # fmt: skip
-        status.update(f"{len(self.known)} parameters read from the vehicle")
+        status.update(f"{said}{len(self.known)} parameters read from the vehicle")
 
     async def on_input_submitted(self, event: Input.Submitted) -> None:
         from sim_bridge.mavlink.params import PX4_PARAMS  # PX4's documented ranges
@@ -292,7 +319,7 @@ class ParamScreen(ModalScreen[None]):
         status.update(f"[{'green' if result.ok else 'red'}]{result}[/]")
         if result.ok:
             event.input.value = ""
-            await self.reload()
+            await self.reload(f"[green]{result}[/]; ")
 
 
 class SimScreen(ModalScreen[None]):
@@ -311,9 +338,10 @@ class SimScreen(ModalScreen[None]):
         ("k", "mocap", "Mocap on/off"),
     ]
 
-    def __init__(self, app_state: ConsoleApp) -> None:
+    def __init__(self, app_state: ConsoleApp, runtime: RuntimeProcess) -> None:
         super().__init__()
         self.console = app_state
+        self.runtime = runtime
 
     def compose(self) -> ComposeResult:
         yield Static("", id="sim-panel")
@@ -326,8 +354,8 @@ class SimScreen(ModalScreen[None]):
         lines = [
             "[b]Simulated world[/] (sim-bridge SIM_* parameters; esc closes)",
             "",
-            f"wind N, E   {c.wind[0]:+.0f}, {c.wind[1]:+.0f} m/s    w/W ±1 north, e/E ±1 east, "
-            "n calm",
+            f"wind        {c.wind[0]:+.0f} N, {c.wind[1]:+.0f} E m/s (where the air goes)   "
+            "w/W ±1 N, e/E ±1 E, n calm",
             f"fan         level {c.fan} ({FAN_LEVELS[c.fan]:g} m/s)   0 1 2 3",
             f"gust        g: {GUST[0]:g} m/s from the north for {GUST[1]:g} s",
             f"payload     {'attached' if c.payload else 'none'}   p: attach "
@@ -342,18 +370,18 @@ class SimScreen(ModalScreen[None]):
         except MissionError as err:
             self.console.runtime_say(f"sim panel: {err}")
             return
-        self.console.runtime.apply(change)
+        self.runtime.apply(change)
         self.redraw()
 
     def action_fan(self, level: int) -> None:
         self.console.fan = level
-        self.console.runtime.apply(fan_level(self.console.fan))
+        self.runtime.apply(fan_level(self.console.fan))
         self.redraw()
 
     def action_wind(self, north: int, east: int) -> None:
         c = self.console
         c.wind = (c.wind[0] + north, c.wind[1] + east)
-        self._apply({"wind": [float(-c.wind[0]), float(-c.wind[1]), 0.0]})
+        self._apply({"wind": [float(c.wind[0]), float(c.wind[1]), 0.0]})
 
     def action_calm(self) -> None:
         self.console.wind = (0, 0)
@@ -361,9 +389,14 @@ class SimScreen(ModalScreen[None]):
 
     def action_gust(self) -> None:
         c = self.console
-        self._apply({"wind": [-GUST[0] - c.wind[0], float(-c.wind[1]), 0.0]})
-        back = disturbance({"wind": [float(-c.wind[0]), float(-c.wind[1]), 0.0]})
-        c.runtime.later(GUST[1], lambda: c.runtime.apply(back))
+        try:
+            gust = disturbance({"wind": [c.wind[0] - GUST[0], float(c.wind[1]), 0.0]})
+        except MissionError as err:
+            c.runtime_say(f"sim panel: {err}")
+            return
+        back = disturbance({"wind": [float(c.wind[0]), float(c.wind[1]), 0.0]})
+        self.runtime.gust(gust, back, GUST[1])
+        self.redraw()
 
     def action_payload(self) -> None:
         c = self.console
@@ -374,12 +407,13 @@ class SimScreen(ModalScreen[None]):
     def action_mocap(self) -> None:
         c = self.console
         c.mocap_on = not c.mocap_on
-        c.runtime.set_param("SIM_MOCAP_ON", 1 if c.mocap_on else 0, True)
+        self.runtime.set_param("SIM_MOCAP_ON", 1 if c.mocap_on else 0, True)
         self.redraw()
 
 
 class ConsoleApp(App[None]):
-    """The operator console."""
+    """The operator console. Start ``runtime`` (:meth:`RuntimeProcess.start`) before
+    running the app: a process spawned under Textual would inherit its captured stdout."""
 
     TITLE = "groundctl"
     CSS = """
@@ -420,13 +454,17 @@ class ConsoleApp(App[None]):
 
     def __init__(
         self,
-        runtime: ConsoleRuntime | None,
+        runtime: RuntimeProcess | None,
         missions_dir: Path = Path("missions"),
         auto_connect: bool = True,
         refresh_s: float = 0.2,
+        script: ConsoleScript | None = None,
     ) -> None:
         super().__init__()
-        self.runtime = runtime  # type: ignore[assignment]
+        self.script = script or ConsoleScript()
+        self.script_started = False
+        self.screenshot_taken = False
+        self.runtime = runtime
         self.missions_dir = missions_dir
         self.auto_connect = auto_connect
         self.refresh_s = refresh_s
@@ -444,7 +482,6 @@ class ConsoleApp(App[None]):
         self.shown_events = 0
         self.frozen = False
         self.refresh_timer: Timer | None = None
-        self._mavsdk_log = contextlib.ExitStack()
         self.draw_ms: deque[float] = deque(maxlen=100)
         """How long the newest redraws took, ms (the console reports it)."""
         self.last_view: RuntimeView | None = None
@@ -470,8 +507,6 @@ class ConsoleApp(App[None]):
         for plot in self.query(PlotWidget):
             plot.margin_top = 0
         if self.runtime is not None:
-            self._mavsdk_log.enter_context(mavsdk_log_to(self.runtime.say))
-            self.runtime.start()
             self.refresh_timer = self.set_interval(self.refresh_s, self.tick, name="refresh")
             if self.auto_connect:
                 self.runtime.connect()
@@ -481,6 +516,28 @@ class ConsoleApp(App[None]):
     def tick(self) -> None:
         if not self.frozen and self.runtime is not None:
             self.show(self.runtime.view())
+            self.follow_script()
+
+    def follow_script(self) -> None:
+        """``--fly``: start the mission once READY; ``--screenshot``: save the screen at
+        its mission time; ``--quit-after-flight``: leave once the flight has ended."""
+        view, script, runtime = self.last_view, self.script, self.runtime
+        if view is None or runtime is None:
+            return
+        if script.fly is not None and not self.script_started:
+            if banner_of(view, self.guard).state == "READY":
+                self.mission, self.guard = script.fly, script.fly.guard
+                self.controller = script.controller or script.fly.controller
+                self.script_started = runtime.start_mission(self.mission, self.controller)
+            return
+        flight = view.flight
+        due = flight is not None and (flight.t >= script.screenshot_at or flight.result is not None)
+        if script.screenshot is not None and not self.screenshot_taken and due:
+            self.save_screenshot(script.screenshot.name, str(script.screenshot.parent))
+            self.screenshot_taken = True
+            self.runtime_say(f"screenshot saved: {script.screenshot}")
+        if script.quit_after_flight and flight is not None and flight.result is not None:
+            self.exit()
 
     def freeze(self, view: RuntimeView) -> None:
         """Stop following the runtime and draw ``view`` (snapshots, screenshots)."""
@@ -514,46 +571,64 @@ class ConsoleApp(App[None]):
         self.query_one("#state", Static).update(state_text(view, UNITS[self.unit]))
         self.draw_plots(view)
         log = self.query_one("#log", RichLog)
-        for when, text in view.events[self.shown_events :]:
+        new = min(view.event_count - self.shown_events, len(view.events))
+        for when, text in view.events[len(view.events) - new :] if new > 0 else ():
             seconds = max(0.0, when - view.origin)
             stamp = f"{int(seconds // 60):02d}:{seconds % 60:04.1f}"
             style = "red" if any(w in text for w in ("GUARD", "KILL", "ERROR", "denied")) else ""
             log.write(Text(f"{stamp} {text}", style=style))
-        self.shown_events = len(view.events)
+        self.shown_events = view.event_count
 
     def draw_plots(self, view: RuntimeView) -> None:
+        """The main plot shows the selected axis (setpoint vs actual) or f̂; a screen
+        taller than TALL rows also shows f̂ underneath all the time."""
         s = view.series
-        track = self.query_one("#track", PlotWidget)
-        fhat = self.query_one("#fhat", PlotWidget)
-        key, name = AXES[self.axis]
+        key, name = PLOT_AXES[self.axis]
         unit = UNITS[self.unit]
         scale = 100.0 if unit == "cm" else 1.0
-        sign = -1.0 if key == "z" else 1.0  # altitude up
-        track.clear()
-        fhat.clear()
-        self.query_one("#track-caption", Static).update(
-            Text.assemble((f"{name} {unit}", "bold"), " vs s   ", ("setpoint", "grey70"), " ",
-                          ("actual", "green"), "   v: axis u: units")
-        )  # fmt: skip
+        track = self.query_one("#track", PlotWidget)
+        fhat = self.query_one("#fhat", PlotWidget)
+        fhat.display = self.size.height >= TALL
+        self.query_one("#fhat-caption", Static).display = fhat.display
+        if key == "f":
+            caption = Text.assemble(("f̂ m/s²", "bold"), " (observer) ", ("x", "red"), " ",
+                                    ("y", "green"), " ", ("z", "blue"))  # fmt: skip
+        else:
+            caption = Text.assemble((f"{name} {unit}", "bold"), " ", ("setpoint", "grey70"),
+                                    " ", ("actual", "green"))  # fmt: skip
+        caption.append("   v: axis u: units", style="dim")
+        self.query_one("#track-caption", Static).update(caption)
         self.query_one("#fhat-caption", Static).update(
             Text.assemble(("f̂ m/s²", "bold"), " (observer) ", ("x", "red"), " ",
                           ("y", "green"), " ", ("z", "blue"))
         )  # fmt: skip
+        track.clear()
+        fhat.clear()
         if not s or len(s["t"]) < 2:
             return
-        step = max(1, len(s["t"]) // PLOT_POINTS)  # a plot is ~100 pixels wide
+        step = max(1, len(s["t"]) // PLOT_POINTS)
         s = {k: v[::step] for k, v in s.items()}
         t = s["t"]
-        track.plot(t, sign * scale * s[f"{key}_ref"], line_style="grey70",
-                   hires_mode=HiResMode.BRAILLE, label="setpoint")  # fmt: skip
-        track.plot(t, sign * scale * s[key], line_style="green",
-                   hires_mode=HiResMode.BRAILLE, label="actual")  # fmt: skip
-        for axis, colour in zip("xyz", ("red", "green", "blue"), strict=True):
-            fhat.plot(t, s[f"f_{axis}"], line_style=colour, hires_mode=HiResMode.BRAILLE,
-                      label=f"f̂{axis}")  # fmt: skip
-        low, high = float(np.min(t)), float(np.max(t))
-        for plot in (track, fhat):
-            plot.set_xlimits(low, max(high, low + 1.0))
+        span = (float(t[0]), max(float(t[-1]), float(t[0]) + 1.0))
+
+        def f_hat(plot: PlotWidget) -> None:
+            lines = [s["f_x"], s["f_y"], s["f_z"]]
+            for line, colour in zip(lines, ("red", "green", "blue"), strict=True):
+                plot.plot(t, line, line_style=colour, hires_mode=HiResMode.BRAILLE)
+            plot.set_xlimits(*span)
+            plot.set_ylimits(*_limits(lines, 0.2))
+
+        if key == "f":
+            f_hat(track)
+        else:
+            sign = -1.0 if key == "z" else 1.0  # altitude up
+            ref, actual = sign * scale * s[f"{key}_ref"], sign * scale * s[key]
+            track.plot(t, ref, line_style="grey70", hires_mode=HiResMode.BRAILLE)
+            track.plot(t, actual, line_style="green", hires_mode=HiResMode.BRAILLE)
+            track.set_xlimits(*span)
+            track.set_ylimits(*_limits([ref, actual], 0.1 * scale))
+        if fhat.display:
+            f_hat(fhat)
 
     def runtime_say(self, text: str) -> None:
         if self.runtime is not None:
@@ -597,7 +672,7 @@ class ConsoleApp(App[None]):
             self.runtime.abort()
 
     def action_axis(self) -> None:
-        self.axis = (self.axis + 1) % len(AXES)
+        self.axis = (self.axis + 1) % len(PLOT_AXES)
         if self.last_view is not None:
             self.draw_plots(self.last_view)
 
@@ -644,7 +719,7 @@ class ConsoleApp(App[None]):
         if self.runtime is None or self.runtime.sim_vehicle is None:
             self.runtime_say("the disturbance panel needs --sim")
             return
-        self.push_screen(SimScreen(self))
+        self.push_screen(SimScreen(self, self.runtime))
 
     def action_quit_console(self) -> None:
         armed = self.last_view is not None and self.last_view.telemetry.armed
@@ -659,4 +734,3 @@ class ConsoleApp(App[None]):
             self.refresh_timer.stop()
         if self.runtime is not None:
             self.runtime.close()
-        self._mavsdk_log.close()

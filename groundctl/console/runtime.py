@@ -37,6 +37,29 @@ SERIES = (
 """Per-tick values kept for the plots and the live state panel (NED, m, m/s, m/s², rad)."""
 
 
+class TickBuffer:
+    """The newest ``size`` ticks as rows of a preallocated array (one row written per
+    tick; the screen copies them out in order)."""
+
+    def __init__(self, size: int, width: int) -> None:
+        self.rows = np.zeros((size, width))
+        self.count = 0
+
+    def append(self, row: tuple[float, ...]) -> None:
+        self.rows[self.count % len(self.rows)] = row
+        self.count += 1
+
+    def clear(self) -> None:
+        self.count = 0
+
+    def ordered(self) -> np.ndarray:
+        size = len(self.rows)
+        if self.count <= size:
+            return self.rows[: self.count].copy()
+        start = self.count % size
+        return np.concatenate([self.rows[start:], self.rows[:start]])
+
+
 @dataclass
 class FlightState:
     mission: str
@@ -68,7 +91,9 @@ class RuntimeView:
     flight: FlightState | None
     series: dict[str, np.ndarray] = field(default_factory=dict)
     events: tuple[tuple[float, str], ...] = ()
-    """(time.monotonic(), text), oldest first."""
+    """The newest (time.monotonic(), text), oldest first."""
+    event_count: int = 0
+    """Events said since the start (more than ``events`` holds once it is full)."""
     origin: float = 0.0
     """time.monotonic() the console started (event times are shown from it)."""
 
@@ -100,13 +125,14 @@ class ConsoleRuntime:
         self._sim: contextlib.ExitStack | None = None
         self._lock = threading.Lock()
         self._event_lock = threading.Lock()
+        self._event_count = 0
         self.origin = time.monotonic()
         self._events: deque[tuple[float, str]] = deque(maxlen=500)
-        self._ticks: deque[tuple[float, ...]] = deque(maxlen=int(PLOT_WINDOW * 250))
+        self._ticks = TickBuffer(int(PLOT_WINDOW * 250), len(SERIES))
         self.loop_stats = LoopStats()
         self.flight: FlightState | None = None
         self.controls: FlightControls | None = None
-        self._flight_task: asyncio.Future[Any] | None = None
+        self._flight_task: concurrent.futures.Future[Any] | None = None
         self._forward_marks: deque[tuple[float, int]] = deque(maxlen=50)
 
     # -- plumbing ----------------------------------------------------------------------
@@ -118,8 +144,8 @@ class ConsoleRuntime:
         future = asyncio.run_coroutine_threadsafe(work, self.loop)
 
         def report(done: concurrent.futures.Future[Any]) -> None:
-            if not done.cancelled() and done.exception() is not None:
-                err = done.exception()
+            err = None if done.cancelled() else done.exception()
+            if err is not None:
                 where = traceback.extract_tb(err.__traceback__)[-1] if err.__traceback__ else None
                 at = f" (at {Path(where.filename).name}:{where.lineno})" if where else ""
                 self.say(f"ERROR: {type(err).__name__}: {err}{at}")
@@ -131,6 +157,7 @@ class ConsoleRuntime:
         """Into the message log (from any thread)."""
         with self._event_lock:
             self._events.append((time.monotonic(), text))
+            self._event_count += 1
 
     @property
     def connected(self) -> bool:
@@ -267,8 +294,10 @@ class ConsoleRuntime:
 
         self.submit(set_all())
 
-    def later(self, delay: float, call: Callable[[], None]) -> None:
-        self.loop.call_soon_threadsafe(self.loop.call_later, delay, call)
+    def gust(self, change: Disturbance, after: Disturbance, seconds: float) -> None:
+        """``change`` now, ``after`` ``seconds`` later (a gust and the wind it leaves)."""
+        self.apply(change)
+        self.loop.call_soon_threadsafe(self.loop.call_later, seconds, self.apply, after)
 
     # -- missions ----------------------------------------------------------------------
     def start_mission(self, mission: Mission, controller: str) -> bool:
@@ -280,7 +309,7 @@ class ConsoleRuntime:
             return False
         with self._lock:
             self._ticks.clear()
-        self.loop_stats = LoopStats()
+            self.loop_stats = LoopStats()
         self.flight = FlightState(mission.name, controller, time.monotonic())
         self.say(f"mission {mission.name} with {controller}: arming")
         self._flight_task = self.submit(self._fly(session, mission, controller, self.flight))
@@ -338,24 +367,26 @@ class ConsoleRuntime:
             f_hat[0], f_hat[1], f_hat[2], roll, pitch, yaw, out.setpoint.thrust,
         )  # fmt: skip
         with self._lock:
-            self._ticks.append(tuple(float(x) for x in row))
+            self._ticks.append(row)
             self.loop_stats.add(tick.t, tick.late, tick.dt)
         if self.flight is not None:
             self.flight.t, self.flight.duration = tick.t, tick.duration
 
     # -- the screen's copy ---------------------------------------------------------------
-    def view(self) -> RuntimeView:
+    def view(self, points: int = 400) -> RuntimeView:
+        """The screen's copy, with at most ``points`` ticks of each series."""
         now = time.monotonic()
         session = self.session
-        with self._lock:
-            rows = list(self._ticks)
+        with self._lock:  # a copy and a sort: the flight thread waits < 1 ms at most
+            rows = self._ticks.ordered()
             stats = self.loop_stats
             loop = (stats.rate(), stats.jitter(), stats.overruns)
-        if rows and rows[-1][0] - rows[0][0] > PLOT_WINDOW:
-            newest = rows[-1][0]
-            rows = [row for row in rows if newest - row[0] <= PLOT_WINDOW]
-        columns = np.array(rows).T if rows else np.zeros((len(SERIES), 0))
-        series = dict(zip(SERIES, columns, strict=True))
+        if len(rows):
+            rows = rows[rows[:, 0] >= rows[-1, 0] - PLOT_WINDOW]
+        if len(rows) > points:  # what the screen can draw, and the newest tick
+            rows = np.concatenate([rows[:: len(rows) // points + 1], rows[-1:]])
+        series = dict(zip(SERIES, rows.T, strict=True))
+        events, count = self._copy_events()
         mocap, tracked, forwarded, forward_rate = None, False, 0, 0.0
         telemetry, heartbeat_age = TelemetrySnapshot(), float("inf")
         if session is not None:
@@ -387,13 +418,14 @@ class ConsoleRuntime:
             loop_overruns=loop[2],
             flight=self.flight,
             series=series,
-            events=self._copy_events(),
+            events=events,
+            event_count=count,
             origin=self.origin,
         )
 
-    def _copy_events(self) -> tuple[tuple[float, str], ...]:
+    def _copy_events(self) -> tuple[tuple[tuple[float, str], ...], int]:
         with self._event_lock:
-            return tuple(self._events)
+            return tuple(self._events), self._event_count
 
 
 @contextlib.contextmanager

@@ -11,11 +11,11 @@ from typing import Any
 import pytest
 from rich.text import Text
 from textual.pilot import Pilot
-from textual.widgets import OptionList, RichLog, Static
+from textual.widgets import DataTable, Input, OptionList, RichLog, Static
 from textual_plot import PlotWidget
 
 from groundctl.console.app import ConsoleApp
-from groundctl.console.runtime import ConsoleRuntime
+from groundctl.console.process import RuntimeProcess
 from groundctl.console.status import HEARTBEAT_TIMEOUT
 
 pytestmark = pytest.mark.timeout(240)
@@ -24,10 +24,11 @@ MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 
 
 def console(tmp_path: Path) -> ConsoleApp:
-    runtime = ConsoleRuntime(
+    runtime = RuntimeProcess(
         "udpin://127.0.0.1:14540", "natnet://127.0.0.1", tmp_path / "logs",
         sim_vehicle="standard",
     )  # fmt: skip
+    runtime.start()
     return ConsoleApp(runtime, MISSIONS, auto_connect=False, refresh_s=0.1)
 
 
@@ -108,16 +109,37 @@ async def test_connect_arm_fly_abort_land(tmp_path: Path) -> None:
         text = log_text(app)
         assert "offboard stop (hold): accepted" in text and "land: accepted" in text
         assert "flight operator abort: log " in text and "metrics: RMSE" in text
-        folders = list((tmp_path / "logs").iterdir())
+        folders = [p for p in (tmp_path / "logs").iterdir() if p.is_dir()]
+        assert "Traceback" not in (tmp_path / "logs" / "console-runtime.log").read_text()
         assert len(folders) == 1 and (folders[0] / "metrics.json").exists()
         assert app.last_view is not None  # the log folder is named (the screen wraps it)
         assert any(str(folders[0]) in said for _, said in app.last_view.events)
 
 
-async def test_kill_needs_the_second_press(tmp_path: Path) -> None:
+async def set_param(pilot: Pilot[Any], app: ConsoleApp, text: str) -> str:
+    field = app.screen.query_one("#param-input", Input)
+    field.value = text  # typed at once: Pilot takes up to 1 s a key with the sim running
+    status = app.screen.query_one("#param-status", Static)
+    before = str(status.content)
+    await pilot.press("enter")
+    await until(pilot, lambda: str(status.content) != before, 10, f"answer to {text}")
+    return str(status.content)
+
+
+async def test_parameters_then_kill_needs_the_second_press(tmp_path: Path) -> None:
     app = console(tmp_path)
     async with app.run_test(size=(80, 24)) as pilot:
         await connect_ready(pilot, app)
+        await pilot.press("p")
+        table = app.screen.query_one(DataTable)
+        await until(pilot, lambda: table.row_count > 50, 10, "the parameter list")
+        assert table.get_row("MC_ROLLRATE_P")[1] == "0.15"
+        assert "outside [0, 0.6]" in await set_param(pilot, app, "MC_ROLLRATE_P=0.9")
+        assert "no such parameter" in await set_param(pilot, app, "MC_ROLLRATE_X=1")
+        assert "accepted" in await set_param(pilot, app, "mc_rollrate_p=0.16")
+        await until(pilot, lambda: table.get_row("MC_ROLLRATE_P")[1] == "0.16", 10,
+                    "the new value read back")  # fmt: skip
+        await pilot.press("escape")
         await pilot.press("a")
         await until(pilot, lambda: banner(app).startswith(" ARMED "), 10, "ARMED")
         await pilot.press("t")
@@ -173,3 +195,60 @@ async def test_mocap_loss_then_comm_loss(tmp_path: Path) -> None:
         assert took >= HEARTBEAT_TIMEOUT - 1.0  # not before the heartbeat timeout
         health = app.query_one("#health", Static).content
         assert isinstance(health, Text) and "down" in spans_in(health, "red")
+
+
+HOP = """
+[mission]
+name = "hop"
+description = "take off to 0.8 m, hover 3 s, land"
+[vehicle]
+preset = "standard"
+[controller]
+name = "cfo-mcpcc"
+rate_hz = 100.0
+[controller.gains]
+why = "circle.toml's"
+k_v = [2.0, 2.0, 2.0]
+observer_omega = [1.0, 1.0, 1.0]
+[[segment]]
+type = "takeoff"
+altitude = 0.8
+speed = 0.5
+[[segment]]
+type = "hover"
+duration = 3.0
+[[segment]]
+type = "land"
+speed = 0.4
+"""
+
+
+def test_scripted_console_flies_saves_the_screen_and_quits(tmp_path: Path) -> None:
+    """``groundctl console`` as a process, as ``make screenshot`` runs it."""
+    import subprocess
+    import sys
+
+    mission = tmp_path / "hop.toml"
+    mission.write_text(HOP)
+    shot = tmp_path / "shot.svg"
+    result = subprocess.run(
+        [sys.executable, "-m", "groundctl.cli", "console", "--sim", "--headless",
+         "--fly", str(mission), "--screenshot", str(shot), "--screenshot-at", "3",
+         "--quit-after-flight", "--log-dir", str(tmp_path / "logs")],
+        capture_output=True, text=True, timeout=180, check=False,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "hop with cfo-mcpcc: completed; log " in result.stdout
+    screen = shot.read_text()
+    assert "OFFBOARD" in screen and "hop" in screen
+    (folder,) = [p for p in (tmp_path / "logs").iterdir() if p.is_dir()]
+    assert (folder / "metrics.json").exists()
+
+
+def test_console_refuses_bad_arguments_before_starting(tmp_path: Path) -> None:
+    from groundctl.cli import main
+
+    broken = tmp_path / "broken.toml"
+    broken.write_text(HOP.replace("altitude = 0.8", 'altitude = "high"'))
+    assert main(["console", "--sim", "--connect", "udpin://127.0.0.1:14540"]) == 2
+    assert main(["console", "--sim", "--fly", str(broken)]) == 2
