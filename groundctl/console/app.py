@@ -1,6 +1,6 @@
-"""``groundctl console``: the operator's screen (Textual). It draws what
-:class:`~groundctl.console.runtime.RuntimeProcess` reports, five times a second, and
-turns keys into its commands; the flight itself runs on the runtime's own thread."""
+"""``groundctl console``: the operator's screen (Textual). It draws what the flight
+runtime reports, five times a second, and turns keys into its commands; the flight
+itself runs in a process of its own (:class:`~groundctl.console.process.RuntimeProcess`)."""
 
 from __future__ import annotations
 

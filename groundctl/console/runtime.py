@@ -1,8 +1,7 @@
 """The console's flight runtime: the same session, flight loop and guard as
-``groundctl fly``, on an asyncio loop in its own thread, so drawing the screen never
-delays a control tick. The app calls the methods below from its own loop; each hands
-the work to the runtime's loop and returns at once; :meth:`ConsoleRuntime.view` copies
-out what the screen shows."""
+``groundctl fly``, on an asyncio loop of its own thread (in the flight process, see
+:mod:`groundctl.console.process`). Each method hands its work to that loop and returns
+at once; :meth:`ConsoleRuntime.view` copies out what the screen shows."""
 
 from __future__ import annotations
 
