@@ -17,7 +17,8 @@ from rich.text import Text
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
-from textual.screen import ModalScreen
+from textual.css.query import NoMatches
+from textual.screen import ModalScreen, Screen
 from textual.timer import Timer
 from textual.widgets import DataTable, Input, OptionList, RichLog, Static
 from textual.widgets.option_list import Option
@@ -549,8 +550,20 @@ class ConsoleApp(App[None]):
         self._show(view)
         self.draw_ms.append((time.perf_counter() - began) * 1e3)
 
+    def _main(self) -> Screen[Any] | None:
+        """The main screen (under any picker), or None while the app is closing."""
+        try:
+            main = self.screen_stack[0]
+            main.query_one("#banner", Static)
+        except (IndexError, NoMatches):
+            return None
+        return main
+
     def _show(self, view: RuntimeView) -> None:
         self.last_view = view
+        main = self._main()
+        if main is None:
+            return
         banner = banner_of(view, self.guard)
         what = f"{self.mission.name if self.mission else '—'} · {self.controller}"
         if view.sim:
@@ -566,11 +579,11 @@ class ConsoleApp(App[None]):
         if self.kill_gesture.pending(time.monotonic()):
             line = Text(" KILL ARMED: press ctrl+k again to force-disarm ",
                         style="bold white on red")  # fmt: skip
-        self.query_one("#banner", Static).update(line)
-        self.query_one("#health", Static).update(health_text(view, self.guard))
-        self.query_one("#state", Static).update(state_text(view, UNITS[self.unit]))
-        self.draw_plots(view)
-        log = self.query_one("#log", RichLog)
+        main.query_one("#banner", Static).update(line)
+        main.query_one("#health", Static).update(health_text(view, self.guard))
+        main.query_one("#state", Static).update(state_text(view, UNITS[self.unit]))
+        self.draw_plots(view, main)
+        log = main.query_one("#log", RichLog)
         new = min(view.event_count - self.shown_events, len(view.events))
         for when, text in view.events[len(view.events) - new :] if new > 0 else ():
             seconds = max(0.0, when - view.origin)
@@ -579,17 +592,17 @@ class ConsoleApp(App[None]):
             log.write(Text(f"{stamp} {text}", style=style))
         self.shown_events = view.event_count
 
-    def draw_plots(self, view: RuntimeView) -> None:
+    def draw_plots(self, view: RuntimeView, main: Screen[Any]) -> None:
         """The main plot shows the selected axis (setpoint vs actual) or f̂; a screen
         taller than TALL rows also shows f̂ underneath all the time."""
         s = view.series
         key, name = PLOT_AXES[self.axis]
         unit = UNITS[self.unit]
         scale = 100.0 if unit == "cm" else 1.0
-        track = self.query_one("#track", PlotWidget)
-        fhat = self.query_one("#fhat", PlotWidget)
+        track = main.query_one("#track", PlotWidget)
+        fhat = main.query_one("#fhat", PlotWidget)
         fhat.display = self.size.height >= TALL
-        self.query_one("#fhat-caption", Static).display = fhat.display
+        main.query_one("#fhat-caption", Static).display = fhat.display
         if key == "f":
             caption = Text.assemble(("f̂ m/s²", "bold"), " (observer) ", ("x", "red"), " ",
                                     ("y", "green"), " ", ("z", "blue"))  # fmt: skip
@@ -597,8 +610,8 @@ class ConsoleApp(App[None]):
             caption = Text.assemble((f"{name} {unit}", "bold"), " ", ("setpoint", "grey70"),
                                     " ", ("actual", "green"))  # fmt: skip
         caption.append("   v: axis u: units", style="dim")
-        self.query_one("#track-caption", Static).update(caption)
-        self.query_one("#fhat-caption", Static).update(
+        main.query_one("#track-caption", Static).update(caption)
+        main.query_one("#fhat-caption", Static).update(
             Text.assemble(("f̂ m/s²", "bold"), " (observer) ", ("x", "red"), " ",
                           ("y", "green"), " ", ("z", "blue"))
         )  # fmt: skip
@@ -673,8 +686,9 @@ class ConsoleApp(App[None]):
 
     def action_axis(self) -> None:
         self.axis = (self.axis + 1) % len(PLOT_AXES)
-        if self.last_view is not None:
-            self.draw_plots(self.last_view)
+        main = self._main()
+        if self.last_view is not None and main is not None:
+            self.draw_plots(self.last_view, main)
 
     def action_units(self) -> None:
         self.unit = (self.unit + 1) % len(UNITS)

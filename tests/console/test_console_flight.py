@@ -149,7 +149,8 @@ async def test_parameters_then_kill_needs_the_second_press(tmp_path: Path) -> No
         await pilot.press("ctrl+k")
         if time.monotonic() - pressed < 0.9:  # Pilot may wait out the window for the screen
             assert "KILL ARMED" in banner(app)
-        assert "kill armed: press ctrl+k again" in log_text(app)
+        await until(pilot, lambda: "kill armed: press ctrl+k again" in log_text(app), 2,
+                    "the kill gesture's warning")  # fmt: skip
         await pilot.pause(1.5)  # the window passes: nothing was sent
         assert app.last_view is not None and app.last_view.telemetry.armed
         assert "force disarm" not in log_text(app).replace("to force-disarm", "")
