@@ -100,8 +100,20 @@ def test_unknown_body_and_absent_server_are_clear_errors():
 def test_dropouts_and_occlusions_are_counted():
     server = serve(rate_hz=200.0, drop_probability=0.1, occlusions_per_minute=120.0, seed=3)
     source = NatNetSource("127.0.0.1", "vehicle", server.options.command_port)
+
+    async def read_until_the_server_stops() -> None:
+        await source.start()
+        try:
+            await asyncio.sleep(4.0)
+            # the server's counts are final once it stops; the client then reads what is
+            # still in flight (stopping the client first left frames counted by one side)
+            await asyncio.to_thread(server.stop)
+            await asyncio.sleep(0.3)
+        finally:
+            await source.stop()
+
     try:
-        asyncio.run(read_for(source, 4.0))
+        asyncio.run(read_until_the_server_stops())
         stats = source.stats()
         sent = server.stats
     finally:
