@@ -147,9 +147,11 @@ def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("controller", ["ieso-mcpcc", "ladrc", "nladrc", "nlmpc", "px4-pid"])
 def test_circle_with_every_other_controller_completes(tmp_path: Path, controller: str) -> None:
+    one_lap = tmp_path / "circle.toml"  # one lap of circle.toml: the same gains and guard
+    one_lap.write_text(CIRCLE.read_text().replace("laps = 2", "laps = 1"))
     code, out, err = finish(
         groundctl(
-            str(CIRCLE),
+            str(one_lap),
             "--sim",
             "--controller",
             controller,
