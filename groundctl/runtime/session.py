@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import random
 import signal
 import socket
 import subprocess
@@ -31,17 +32,30 @@ from groundctl.runtime.flight import (
 )
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def free_udp_ports(count: int) -> list[int]:
+    """``count`` distinct free loopback UDP ports, below Linux's ephemeral range
+    (32768–60999): a port picked by binding to 0 and released can be handed to the next
+    socket that binds to 0 (the mocap client's, sim-bridge's) before MAVSDK binds it."""
+    rng = random.SystemRandom()
+    with contextlib.ExitStack() as stack:
+        ports: list[int] = []
+        while len(ports) < count:
+            port = rng.randrange(20000, 32000)
+            probe = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            if port not in ports:
+                ports.append(port)
+        return ports
 
 
 @contextlib.contextmanager
 def sim_bridge(vehicle: str, mocap: bool = True) -> Iterator[tuple[str, str]]:
     """sim-bridge in loopback with this vehicle preset: yields (MAVSDK URL, mocap URL).
     With ``mocap`` the vehicle fuses the NatNet pose groundctl forwards (EKF2_EV_CTRL 3)."""
-    api, command, data = free_udp_port(), free_udp_port(), free_udp_port()
+    api, command, data = free_udp_ports(3)
     args = [
         sys.executable, "-m", "sim_bridge.cli", "--quiet", "--vehicle", vehicle,
         "--mavlink", f"udpout:127.0.0.1:{api}", "--gcs", "none",
