@@ -275,6 +275,26 @@ def _console(args: argparse.Namespace) -> int:
     return 0
 
 
+DEFAULT_CONNECT = "udpin://127.0.0.1:14540"
+
+
+def _vehicle_options(parser: argparse.ArgumentParser) -> None:
+    """Where the vehicle and its pose come from, and where the logs go (fly, console)."""
+    parser.add_argument(
+        "--connect", default=None, metavar="URL",
+        help=f"MAVSDK URL of the vehicle (default: {DEFAULT_CONNECT})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--mocap", default="natnet://127.0.0.1", metavar="URL",
+        help="natnet://, optitrack://, vicon://, qualisys:// or vrpn://HOST",
+    )  # fmt: skip
+    parser.add_argument(
+        "--position-source", choices=("mocap", "telemetry"), default="mocap",
+        help="close the loop on mocap (default) or the vehicle's LOCAL_POSITION_NED",
+    )  # fmt: skip
+    parser.add_argument("--log-dir", default="logs", help="where flight folders go (default: logs)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="groundctl",
@@ -342,14 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly = commands.add_parser("fly", help="fly a mission offboard (on sim-bridge with --sim)")
     fly.add_argument("mission", help="a mission file, e.g. missions/circle.toml")
     fly.add_argument("--sim", action="store_true", help="start sim-bridge in loopback and fly it")
-    fly.add_argument(
-        "--connect", default="udpin://127.0.0.1:14540", metavar="URL",
-        help="MAVSDK URL of the vehicle (default: udpin://127.0.0.1:14540)",
-    )  # fmt: skip
-    fly.add_argument(
-        "--mocap", default="natnet://127.0.0.1", metavar="URL",
-        help="natnet://, optitrack://, vicon://, qualisys:// or vrpn://HOST",
-    )  # fmt: skip
+    _vehicle_options(fly)
     fly.add_argument(
         "--controller", choices=list(CONTROLLERS), default=None, metavar="NAME",
         help=f"fly this controller instead of the mission's ({everyone})",
@@ -358,11 +371,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--controllers", type=_controller_list, default=None,
         help="comma-separated controllers, one flight each",
     )  # fmt: skip
-    fly.add_argument(
-        "--position-source", choices=("mocap", "telemetry"), default="mocap",
-        help="close the loop on mocap (default) or the vehicle's LOCAL_POSITION_NED",
-    )  # fmt: skip
-    fly.add_argument("--log-dir", default="logs", help="where flight folders go (default: logs)")
     fly.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
     fly.set_defaults(run=_fly)
 
@@ -372,21 +380,9 @@ def build_parser() -> argparse.ArgumentParser:
     console.add_argument(
         "--sim", action="store_true", help="start sim-bridge in loopback, with a disturbance panel"
     )
-    console.add_argument(
-        "--connect", default=None, metavar="URL",
-        help="MAVSDK URL of the vehicle (default: udpin://127.0.0.1:14540)",
-    )  # fmt: skip
-    console.add_argument(
-        "--mocap", default="natnet://127.0.0.1", metavar="URL",
-        help="natnet://, optitrack://, vicon://, qualisys:// or vrpn://HOST",
-    )  # fmt: skip
-    console.add_argument(
-        "--position-source", choices=("mocap", "telemetry"), default="mocap",
-        help="close the loop on mocap (default) or the vehicle's LOCAL_POSITION_NED",
-    )  # fmt: skip
+    _vehicle_options(console)
     console.add_argument("--vehicle", default="standard", help="sim-bridge preset (--sim)")
     console.add_argument("--missions", default="missions", help="mission folder to pick from")
-    console.add_argument("--log-dir", default="logs", help="where flight folders go")
     console.add_argument(
         "--no-connect", action="store_true", help="wait for the c key instead of connecting"
     )
@@ -426,9 +422,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``groundctl`` console script."""
     args = build_parser().parse_args(argv)
-    if args.command == "console":
+    if args.command in ("fly", "console"):
         args.connect_given = args.connect is not None
-        args.connect = args.connect or "udpin://127.0.0.1:14540"
+        args.connect = args.connect or DEFAULT_CONNECT
     try:
         result: int = args.run(args)
     except ConfigError as exc:
