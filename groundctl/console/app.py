@@ -7,7 +7,6 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -42,6 +41,7 @@ from groundctl.console.status import (
     parse_param_assignment,
 )
 from groundctl.control.registry import CONTROLLERS
+from groundctl.control.rotations import euler_from_quat
 from groundctl.mission.schema import GuardLimits, Mission, MissionError, load_mission
 
 COLOURS = {Level.OK: "green", Level.WARN: "yellow", Level.BAD: "red", Level.OFF: "grey50"}
@@ -228,8 +228,6 @@ def state_text(view: RuntimeView, unit: str) -> Text:
         t = view.telemetry
         pos, vel = list(t.position), list(t.velocity)
         ref = [math.nan] * 3
-        from groundctl.control.rotations import euler_from_quat
-
         att = [math.degrees(a) for a in euler_from_quat(t.attitude)]
         f_hat, thrust = [math.nan] * 3, math.nan
     error = [p - r for p, r in zip(pos, ref, strict=True)]
@@ -483,8 +481,6 @@ class ConsoleApp(App[None]):
         self.shown_events = 0
         self.frozen = False
         self.refresh_timer: Timer | None = None
-        self.draw_ms: deque[float] = deque(maxlen=100)
-        """How long the newest redraws took, ms (the console reports it)."""
         self.last_view: RuntimeView | None = None
         self.wind = (0, 0)
         self.fan = 0
@@ -545,11 +541,6 @@ class ConsoleApp(App[None]):
         self.frozen = True
         self.show(view)
 
-    def show(self, view: RuntimeView) -> None:
-        began = time.perf_counter()
-        self._show(view)
-        self.draw_ms.append((time.perf_counter() - began) * 1e3)
-
     def _main(self) -> Screen[Any] | None:
         """The main screen (under any picker), or None while the app is closing."""
         try:
@@ -559,7 +550,7 @@ class ConsoleApp(App[None]):
             return None
         return main
 
-    def _show(self, view: RuntimeView) -> None:
+    def show(self, view: RuntimeView) -> None:
         self.last_view = view
         main = self._main()
         if main is None:

@@ -107,7 +107,7 @@ class RuntimeProcess:
         period: float = 0.2,
     ) -> None:
         self.sim_vehicle = sim_vehicle
-        self.options = dict(
+        self.options: dict[str, Any] = dict(
             connect_url=connect_url, mocap_url=mocap_url, log_root=log_root,
             position_source=position_source, sim_vehicle=sim_vehicle, timeout=timeout,
         )  # fmt: skip
@@ -151,16 +151,16 @@ class RuntimeProcess:
                     self.latest, connected=False, events=ended,
                     event_count=self.latest.event_count + 1,
                 )  # fmt: skip
-                for future in list(self._waiting.values()):
-                    future.set_exception(ConnectionError("the flight process has ended"))
+                for waiting in list(self._waiting.values()):
+                    waiting.set_exception(ConnectionError("the flight process has ended"))
                 return
             if message[0] == "view":
                 self.latest = message[1]
                 continue
             kind, ident, value = message
-            future = self._waiting.pop(ident, None)
-            if future is None:
+            if ident not in self._waiting:
                 continue
+            future = self._waiting.pop(ident)
             if kind == "error":
                 future.set_exception(value)
             else:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from groundctl.console.status import LoopStats
+from groundctl.control.rotations import euler_from_quat
 from groundctl.link.vehicle import TelemetrySnapshot
 from groundctl.mission.schema import Disturbance, Mission
 from groundctl.mocap.source import MocapStats
@@ -122,6 +123,7 @@ class ConsoleRuntime:
         self.connecting = False
         self._exit: contextlib.AsyncExitStack | None = None
         self._sim: contextlib.ExitStack | None = None
+        self._sim_urls = ("", "")
         self._lock = threading.Lock()
         self._event_lock = threading.Lock()
         self._event_count = 0
@@ -159,10 +161,6 @@ class ConsoleRuntime:
             self._event_count += 1
 
     @property
-    def connected(self) -> bool:
-        return self.session is not None
-
-    @property
     def flying(self) -> bool:
         return self._flight_task is not None and not self._flight_task.done()
 
@@ -180,13 +178,12 @@ class ConsoleRuntime:
             if self.sim_vehicle is not None and self._sim is None:
                 self.say(f"starting sim-bridge ({self.sim_vehicle}) in loopback")
                 sim = contextlib.ExitStack()
-                urls = sim.enter_context(
+                self._sim_urls = sim.enter_context(
                     sim_bridge(self.sim_vehicle, mocap=self.position_source == "mocap")
                 )
                 self._sim = sim
-                self.sim_urls = urls
             if self._sim is not None:
-                connect_url, mocap_url = self.sim_urls
+                connect_url, mocap_url = self._sim_urls
             self.say(f"connecting to {connect_url}, pose from {self.position_source}")
             stack = contextlib.AsyncExitStack()
             self.session = await stack.enter_async_context(
@@ -357,8 +354,6 @@ class ConsoleRuntime:
         """On the control loop: store and return."""
         p, r = tick.sample.position, tick.reference.position
         v, out = tick.sample.velocity, tick.output
-        from groundctl.control.rotations import euler_from_quat
-
         roll, pitch, yaw = euler_from_quat(tick.sample.attitude)
         f_hat = out.internals.f_hat
         row = (
