@@ -189,11 +189,15 @@ async def test_mocap_loss_then_comm_loss(tmp_path: Path) -> None:
         await until(pilot, lambda: "GUARD: mocap stale" in log_text(app), 2, "guard event")
         await until(pilot, lambda: not app.last_view.telemetry.armed, 30, "down and disarmed")  # type: ignore[union-attr]
         await pilot.press("escape")
-        assert app.runtime is not None
+        assert app.runtime is not None and app.last_view is not None
+        assert app.last_view.heartbeat_age < 1.5  # 1 Hz heartbeats still arriving
+        assert not banner(app).startswith(" COMM LOST ")
         app.runtime.stop_sim()
-        took = await until(pilot, lambda: banner(app).startswith(" COMM LOST "),
-                           HEARTBEAT_TIMEOUT + 2.0, "COMM LOST")  # fmt: skip
-        assert took >= HEARTBEAT_TIMEOUT - 1.0  # not before the heartbeat timeout
+        await until(pilot, lambda: banner(app).startswith(" COMM LOST "),
+                    HEARTBEAT_TIMEOUT + 2.0, "COMM LOST")  # fmt: skip
+        # Not before the timeout: the last heartbeat came up to 1 s before the stop, so
+        # the bound is on the age of the last heartbeat, not on the time since the stop.
+        assert app.last_view.heartbeat_age > HEARTBEAT_TIMEOUT
         health = app.query_one("#health", Static).content
         assert isinstance(health, Text) and "down" in spans_in(health, "red")
 
