@@ -41,9 +41,10 @@ async def measure(rate: float, seconds: float = 10.0) -> None:
             await asyncio.sleep(1.0)
             arrivals.clear()
             forwarder.stats.latency.clear()  # type: ignore[union-attr]
-            began = time.monotonic()
+            began, sent_before = time.monotonic(), forwarder.stats.sent
             await asyncio.sleep(seconds)
             elapsed = time.monotonic() - began
+            forwarded = (forwarder.stats.sent - sent_before) / elapsed
             await forwarder.stop()
         gaps = np.diff(arrivals)
         deviation = np.abs(gaps - 1.0 / rate) * 1e3
@@ -51,7 +52,7 @@ async def measure(rate: float, seconds: float = 10.0) -> None:
         print(
             f"{rate:5.0f} Hz: received {len(arrivals) / elapsed:7.2f} Hz, jitter |Δt − T| "
             f"p50 {np.percentile(deviation, 50):.3f} ms p99 {np.percentile(deviation, 99):.3f} ms; "
-            f"forwarded {forwarder.stats.sent / (elapsed + 1):.1f} Hz, receive → sent latency "
+            f"forwarded {forwarded:.1f} Hz, receive → sent latency "
             f"p50 {np.percentile(latency, 50):.3f} ms p99 {np.percentile(latency, 99):.3f} ms"
         )
         await source.stop()

@@ -1,5 +1,5 @@
 """Forward mocap to the vehicle as PX4's EKF2 wants it (DESIGN 6, px4_sim.md §2):
-VISION_POSITION_ESTIMATE through MAVSDK's mocap plugin, at a fixed rate (≥ 30 Hz) with
+VISION_POSITION_ESTIMATE through MAVSDK's mocap plugin, at a set mean rate (≥ 30 Hz) with
 a pose covariance, ``reset_counter`` bumped after each tracking loss so EKF2 resets
 instead of fusing a jump. (MOCAP-typed ODOMETRY would land in PX4's mocap topic, which
 EKF2 does not fuse; MAVSDK's ``set_odometry`` defaults to that type.)
@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from groundctl.control.rotations import euler_from_quat
+from groundctl.link.forward_schedule import ForwardSchedule
 from groundctl.mocap.source import MocapSource
 
 
@@ -108,26 +109,16 @@ class VisionForwarder:
         return True
 
     async def run(self) -> None:
-        """Forward each new sample as it arrives, at most ``rate_hz`` times a second:
-        the message leaves within a millisecond of the pose, not on a clock of its own."""
-        period = 1.0 / self.rate_hz
-        last_sent = -1.0
-        last_received = -1.0
+        """Forward each new sample as it arrives, ``rate_hz`` times a second on average
+        (``ForwardSchedule``): the message leaves within a millisecond of the pose, not
+        on a clock of its own."""
+        schedule = ForwardSchedule(self.rate_hz)
         while True:
             sample = self.source.latest()
-            now = time.monotonic()
-            # forward a sample that arrived after this period began: one that waited for
-            # the period boundary would be up to a frame interval old when sent
-            fresh = sample is not None and sample.received > max(
-                last_received, last_sent + period * 0.95 - 0.002
-            )
-            if fresh and now - last_sent >= period * 0.95:
-                assert sample is not None
-                last_received = sample.received
-                if await self.send_once():
-                    last_sent = now
+            if sample is not None and schedule.take(sample.received):
+                await self.send_once()
             elif (
-                sample is None or now - sample.received > self.stale_after
+                sample is None or time.monotonic() - sample.received > self.stale_after
             ) and not self.was_stale:
                 await self.send_once()  # records the staleness, sends nothing
             await asyncio.sleep(0.001)
