@@ -132,12 +132,19 @@ def _limits(lines: list[np.ndarray], least: float) -> tuple[float, float]:
     return middle - half, middle + half
 
 
+def pose_health(view: RuntimeView, guard: GuardLimits) -> tuple[Level, str]:
+    """The pose source judged as the guard judges it: the telemetry stream against
+    its own rate window, mocap against the mocap window."""
+    window = guard.telemetry_rate_window if view.pose_source == "telemetry" else None
+    return mocap_health(view.mocap, window or guard.mocap_rate_window, guard.mocap_timeout,
+                        view.tracked)  # fmt: skip
+
+
 def banner_of(view: RuntimeView, guard: GuardLimits) -> Banner:
     t = view.telemetry
     mocap = None
     if view.connected and view.mocap is not None:
-        mocap = mocap_health(view.mocap, guard.mocap_rate_window, guard.mocap_timeout,
-                             view.tracked)  # fmt: skip
+        mocap = pose_health(view, guard)
     flight = view.flight
     status = VehicleStatus(
         connected=view.connected,
@@ -151,7 +158,8 @@ def banner_of(view: RuntimeView, guard: GuardLimits) -> Banner:
     )
     if not view.connected and view.connecting:
         return Banner("NOT READY", "connecting…", Level.WARN)
-    return flight_status(status, mocap)
+    pose_name = "telemetry pose" if view.pose_source == "telemetry" else "mocap"
+    return flight_status(status, mocap, pose_name)
 
 
 def health_text(view: RuntimeView, guard: GuardLimits) -> Text:
@@ -169,13 +177,14 @@ def health_text(view: RuntimeView, guard: GuardLimits) -> Text:
         f"{word} hb {hb} {t.messages} msgs loss {loss}", style=COLOURS[level]
     )
     text.append("  │ ")
+    label = "POSE tlm " if view.pose_source == "telemetry" else "MOCAP "
     if view.mocap is None:
-        text.append("MOCAP ", style="bold").append("telemetry pose", style=COLOURS[Level.OFF])
+        text.append(label, style="bold").append("—", style=COLOURS[Level.OFF])
     else:
         m = view.mocap
-        level, word = mocap_health(m, guard.mocap_rate_window, guard.mocap_timeout, view.tracked)
+        level, word = pose_health(view, guard)
         age = f"{m.age * 1e3:.0f}ms" if math.isfinite(m.age) else "—"
-        text.append("MOCAP ", style="bold").append(
+        text.append(label, style="bold").append(
             f"{word if level is not Level.OK else 'ok'} {m.rate_hz:.0f}Hz age {age} "
             f"jit {m.jitter * 1e3:.1f}ms drop {m.dropouts}",
             style=COLOURS[level],
@@ -191,7 +200,7 @@ def health_text(view: RuntimeView, guard: GuardLimits) -> Text:
     else:
         text.append("LOOP ", style="bold").append("idle", style=COLOURS[Level.OFF])
     text.append("  │ EV ", style="bold")
-    if view.mocap is None:
+    if view.mocap is None or view.pose_source == "telemetry":
         text.append("—", style=COLOURS[Level.OFF])
     else:
         ev = Level.OK if view.forward_rate >= 30 else Level.BAD

@@ -82,6 +82,7 @@ class RuntimeView:
     telemetry: TelemetrySnapshot
     heartbeat_age: float
     mocap: MocapStats | None
+    """The pose source's stats (``pose_source``: mocap, or the vehicle's own position)."""
     tracked: bool
     forwarded: int
     forward_rate: float
@@ -96,6 +97,8 @@ class RuntimeView:
     """Events said since the start (more than ``events`` holds once it is full)."""
     origin: float = 0.0
     """time.monotonic() the console started (event times are shown from it)."""
+    pose_source: str = "mocap"
+    """``mocap`` or ``telemetry`` (the vehicle's LOCAL_POSITION_NED, as `fly` uses it)."""
 
 
 class ConsoleRuntime:
@@ -413,6 +416,7 @@ class ConsoleRuntime:
             flight=self.flight,
             series=series,
             events=events,
+            pose_source=self.position_source,
             event_count=count,
             origin=self.origin,
         )

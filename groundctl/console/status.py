@@ -60,9 +60,12 @@ class VehicleStatus:
     """The guard's reason while it is bringing the vehicle down."""
 
 
-def flight_status(vehicle: VehicleStatus, mocap: tuple[Level, str] | None) -> Banner:
+def flight_status(
+    vehicle: VehicleStatus, mocap: tuple[Level, str] | None, pose_name: str = "mocap"
+) -> Banner:
     """The banner: COMM LOST and FAILSAFE first, then what the armed vehicle is doing,
-    then READY or NOT READY with every reason it will not arm."""
+    then READY or NOT READY with every reason it will not arm (``mocap`` is the pose
+    source's verdict, ``pose_name`` what the operator calls that source)."""
     if not vehicle.connected:
         return Banner("NOT READY", "not connected: press c to connect", Level.WARN)
     if vehicle.heartbeat_age > HEARTBEAT_TIMEOUT:
@@ -86,7 +89,7 @@ def flight_status(vehicle: VehicleStatus, mocap: tuple[Level, str] | None) -> Ba
     if not vehicle.local_position_ok:
         reasons.append("no local position (mocap fused? EKF2_EV_CTRL)")
     if mocap is not None and mocap[0] is Level.BAD:
-        reasons.append(f"mocap {mocap[1]}")
+        reasons.append(f"{pose_name} {mocap[1]}")
     if reasons:
         return Banner("NOT READY", "; ".join(reasons), Level.BAD)
     return Banner("READY", "ready to fly", Level.OK)

@@ -130,3 +130,26 @@ async def test_mission_picker_shows_the_schedule_and_refuses_a_broken_file(
         assert "18.0 s  payload 0.3 kg" in details
         await pilot.press("up", "enter")  # choosing the broken one keeps the last good one
         assert app.mission is not None and app.mission.name == "circle-wind"
+
+
+async def test_the_vehicles_own_position_is_shown_and_judged_as_the_guard_judges_it() -> None:
+    app = ConsoleApp(None, MISSIONS)
+    stream = MocapStats(900, 30.0, 0.01, 0.002, 0, 0, 0)  # LOCAL_POSITION_NED at 30 Hz
+    async with app.run_test(size=(80, 24)) as pilot:
+        app.freeze(view(pose_source="telemetry", mocap=stream, forwarded=0, forward_rate=0.0))
+        await pilot.pause()
+        health = str(app.query_one("#health", Static).content)
+        assert "POSE tlm ok 30Hz" in health and "MOCAP" not in health
+        assert "EV —" in health  # nothing is forwarded
+        assert str(app.query_one("#banner", Static).content).startswith(" READY ")
+        # the same 30 Hz stream as mocap is outside the mocap window [60, 1000] Hz
+        app.freeze(view(mocap=stream))
+        await pilot.pause()
+        assert "MOCAP rate 30 Hz outside [60, 1000]" in str(
+            app.query_one("#health", Static).content
+        )
+        stale = MocapStats(900, 30.0, 0.5, 0.002, 0, 0, 0)
+        app.freeze(view(pose_source="telemetry", mocap=stale, forwarded=0))
+        await pilot.pause()
+        banner = str(app.query_one("#banner", Static).content)
+        assert banner.startswith(" NOT READY ") and "telemetry pose stale (500 ms old)" in banner
