@@ -6,31 +6,31 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+EARLY = 0.25
+"""How early, in periods, a sample may fill its slot (mocap jitter around the rate)."""
+
 
 @dataclass
 class ForwardSchedule:
     """Slots fall due every ``1 / rate_hz`` s; the first new sample that arrives no more
-    than ``early`` of a period before a slot fills it, and the next slot is one period
+    than ``EARLY`` of a period before a slot fills it, and the next slot is one period
     after that slot, not after the send. So 120 Hz frames go out at 50 Hz on average
     (gaps of 16.7 and 25 ms), each within the poll of its arrival. A mocap slower than
     the rate is forwarded frame by frame; after a gap longer than a period the slots
     restart from the sample, so a stall is not made up with a burst."""
 
     rate_hz: float
-    early: float = 0.25
     next_due: float = field(default=-math.inf, init=False)
     last_received: float = field(default=-math.inf, init=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
             raise ValueError(f"rate_hz must be a positive number, got {self.rate_hz!r}")
-        if not 0.0 <= self.early < 0.5:
-            raise ValueError(f"early must be in [0, 0.5) of a period, got {self.early!r}")
 
     def take(self, received: float) -> bool:
         """True if the sample that arrived at ``received`` (s) is to be sent now."""
         period = 1.0 / self.rate_hz
-        if received <= self.last_received or received < self.next_due - self.early * period:
+        if received <= self.last_received or received < self.next_due - EARLY * period:
             return False
         self.last_received = received
         if received >= self.next_due + period:
