@@ -63,6 +63,31 @@ def _param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"--param needs NAME=VALUE, got {text!r}") from None
 
 
+def add_mocap_arguments(parser: argparse.ArgumentParser, group: argparse._ArgumentGroup) -> None:
+    """The NatNet stream's options, shared by ``sim-bridge`` and ``sim-bridge px4-lab``."""
+    group.add_argument(
+        "--mocap",
+        default="natnet://127.0.0.1",
+        metavar="none|natnet://HOST[:PORT]",
+        help="emit the pose as OptiTrack Motive does: NatNet 4.1, command port 1510, "
+        "multicast 239.255.42.99:1511 on HOST's interface (default: natnet://127.0.0.1)",
+    )
+    mocap = parser.add_argument_group("motion capture")
+    mocap.add_argument("--mocap-rate", type=float, default=120.0, metavar="HZ", help="default: 120")
+    mocap.add_argument("--mocap-up", choices=("y", "z"), default="y", help="Motive's up axis")
+    mocap.add_argument("--mocap-data-port", type=int, default=1511, metavar="PORT")
+    mocap.add_argument("--mocap-unicast", action="store_true", help="unicast to connected clients")
+    mocap.add_argument(
+        "--mocap-noise", type=float, default=0.3, metavar="MM", help="σ, default 0.3"
+    )
+    mocap.add_argument("--mocap-latency", type=float, default=5.0, metavar="MS", help="default 5")
+    mocap.add_argument("--mocap-drop", type=float, default=0.0, metavar="P", help="frame loss")
+    mocap.add_argument(
+        "--mocap-occlusions", type=float, default=0.0, metavar="N", help="bursts per minute"
+    )
+    mocap.add_argument("--mocap-body", default="vehicle", metavar="NAME", help="rigid-body name")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sim-bridge",
@@ -108,27 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="URL|none",
         help="ground-station link, PX4's GCS rates (default: udpout:127.0.0.1:14550)",
     )
-    links.add_argument(
-        "--mocap",
-        default="natnet://127.0.0.1",
-        metavar="none|natnet://HOST[:PORT]",
-        help="emit the pose as OptiTrack Motive does: NatNet 4.1, command port 1510, "
-        "multicast 239.255.42.99:1511 on HOST's interface (default: natnet://127.0.0.1)",
-    )
-    mocap = parser.add_argument_group("motion capture")
-    mocap.add_argument("--mocap-rate", type=float, default=120.0, metavar="HZ", help="default: 120")
-    mocap.add_argument("--mocap-up", choices=("y", "z"), default="y", help="Motive's up axis")
-    mocap.add_argument("--mocap-data-port", type=int, default=1511, metavar="PORT")
-    mocap.add_argument("--mocap-unicast", action="store_true", help="unicast to connected clients")
-    mocap.add_argument(
-        "--mocap-noise", type=float, default=0.3, metavar="MM", help="σ, default 0.3"
-    )
-    mocap.add_argument("--mocap-latency", type=float, default=5.0, metavar="MS", help="default 5")
-    mocap.add_argument("--mocap-drop", type=float, default=0.0, metavar="P", help="frame loss")
-    mocap.add_argument(
-        "--mocap-occlusions", type=float, default=0.0, metavar="N", help="bursts per minute"
-    )
-    mocap.add_argument("--mocap-body", default="vehicle", metavar="NAME", help="rigid-body name")
+    add_mocap_arguments(parser, links)
     world = parser.add_argument_group("world")
     world.add_argument("--scenario", choices=sorted(SCENARIOS), default="calm")
     world.add_argument("--wind", type=_triple, metavar="VN,VE,VD", help="constant wind, m/s (NED)")
@@ -211,7 +216,7 @@ def _simulation(args: argparse.Namespace) -> SimulationConfig:
     )
 
 
-def _mocap(args: argparse.Namespace) -> MocapOptions | None:
+def mocap_options(args: argparse.Namespace) -> MocapOptions | None:
     if args.mocap == "none":
         return None
     scheme, sep, rest = args.mocap.partition("://")
@@ -239,7 +244,13 @@ def _mocap(args: argparse.Namespace) -> MocapOptions | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``sim-bridge`` console script."""
+    """Entry point of the ``sim-bridge`` console script (``sim-bridge px4-lab …`` runs
+    :mod:`sim_bridge.px4_lab`: real PX4 SITL with a mocap lab around it)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["px4-lab"]:
+        from sim_bridge.px4_lab import main as px4_lab
+
+        return px4_lab(argv[1:])
     args = build_parser().parse_args(argv)
     print(
         "sim-bridge: preparing the simulator (the first run on a machine compiles it)",
@@ -251,7 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         options = VehicleOptions(
             simulation=_simulation(args),
-            mocap=_mocap(args),
+            mocap=mocap_options(args),
             api_url=args.mavlink,
             gcs_url=None if args.gcs == "none" else args.gcs,
             speed=args.speed,

@@ -101,6 +101,8 @@ class VehicleLink:
         self._handles: list[tuple[str, Any]] = []
         self._direct = MavlinkDirect(system._system)
         self._direct_handles: list[Any] = []
+        self.system_id: int | None = None
+        """The autopilot's MAVLink system id, from its HEARTBEAT."""
         self.position_arrivals: deque[float] = deque(maxlen=512)
 
     # -- telemetry ---------------------------------------------------------------------
@@ -143,6 +145,7 @@ class VehicleLink:
 
     def _on_heartbeat(self, message: Any) -> None:
         if message.component_id == 1:  # the autopilot's, not a camera's or the GCS's
+            self.system_id = int(message.system_id)
             self._update(heartbeat_time=time.monotonic())
 
     def _on_sys_status(self, message: Any) -> None:
@@ -260,6 +263,26 @@ class VehicleLink:
         values = {p.name: (float(p.value), True) for p in params.int_params}
         values |= {p.name: (float(p.value), False) for p in params.float_params}
         return dict(sorted(values.items()))
+
+    def set_global_origin(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
+        """SET_GPS_GLOBAL_ORIGIN: a vehicle on vision alone (a mocap lab) has no global
+        position until it is told where its local frame is; PX4 refuses to arm without one
+        and cannot hold or land."""
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        if self.system_id is None:
+            raise ConnectionError("no HEARTBEAT from the autopilot yet: its system id is unknown")
+        fields = {
+            "target_system": self.system_id,
+            "latitude": round(lat_deg * 1e7),
+            "longitude": round(lon_deg * 1e7),
+            "altitude": round(alt_m * 1e3),
+            "time_usec": 0,
+        }
+        self._direct.send_message(
+            MavlinkMessage("SET_GPS_GLOBAL_ORIGIN", 0, 0, self.system_id, 0, json.dumps(fields))
+        )
+        self.on_event(f"global origin set: {lat_deg:.7f}, {lon_deg:.7f}, {alt_m:.1f} m")
 
     def send_attitude(self, roll: float, pitch: float, yaw: float, thrust: float) -> None:
         """Attitude (rad) + normalised thrust setpoint; MAVSDK re-sends it at 20 Hz."""

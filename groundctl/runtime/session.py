@@ -113,6 +113,21 @@ async def _ready(link: VehicleLink, timeout: float, need_position: bool) -> None
         ) from None
 
 
+LAB_ORIGIN = (47.397742, 8.545594, 488.0)
+"""Where a mocap lab's local frame is on the globe, for a vehicle on vision alone (PX4's
+default home)."""
+
+
+async def _set_origin(link: VehicleLink, timeout: float) -> None:
+    """Once the autopilot's HEARTBEAT names it, tell it where the mocap frame is."""
+    deadline = time.monotonic() + timeout
+    while link.system_id is None:
+        if time.monotonic() > deadline:
+            raise ConnectionError(f"no HEARTBEAT from the autopilot within {timeout:g} s")
+        await asyncio.sleep(0.05)
+    link.set_global_origin(*LAB_ORIGIN)
+
+
 @dataclass
 class VehicleSession:
     """A connected vehicle with its pose source and mocap forwarding running."""
@@ -145,6 +160,7 @@ async def vehicle_session(
             if mocap is not None:
                 forwarder = VisionForwarder(system, mocap, rate_hz=50.0)
                 forwarder.start()
+                await _set_origin(link, timeout)
             try:
                 source: MocapSource
                 if mocap is None:
