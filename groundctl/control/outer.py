@@ -15,7 +15,11 @@ from groundctl.control.differentiators import HOD2
 from groundctl.control.laws import mcpcc_first_order
 from groundctl.control.observers import FirstOrderObserver
 from groundctl.control.poles import validate_poles
-from groundctl.control.thrust import setpoint_from_virtual_control
+from groundctl.control.thrust import (
+    check_observer_input,
+    observer_input,
+    setpoint_from_virtual_control,
+)
 from groundctl.control.types import (
     KnownModel,
     OuterLoopInternals,
@@ -53,11 +57,16 @@ class MCPCCConfig:
     """HOD2 pole ``c_i`` (rad/s), eq. (36)."""
     observer_omega: Triple = (3.0, 3.0, 3.0)
     """Observer pole ``ω`` (CFO2, eq. 23) or ``ω_e`` (IESO, eq. 33) in rad/s."""
+    observer_input: str = "realised"
+    """What the observer is told was applied: ``realised`` (eq. 3 on the measured
+    attitude × commanded thrust) or ``commanded`` (the paper's literal eq. 20); see
+    :data:`groundctl.control.thrust.OBSERVER_INPUTS`."""
     limits: OutputLimits = field(default_factory=OutputLimits)
 
     def __post_init__(self) -> None:
         for name in ("k_p", "k_v", "hod_c", "observer_omega"):
             validate_poles("MCPCC", name, vec3(getattr(self, name), name))
+        check_observer_input("MCPCC", self.observer_input)
 
 
 class MCPCCPositionController:
@@ -95,5 +104,8 @@ class MCPCCPositionController:
         setpoint, applied = setpoint_from_virtual_control(
             u, reference.yaw, self.model, self.config.limits
         )
-        self.observer.advance(dt, v, self.b * applied + self.f_k)
+        known = observer_input(
+            self.config.observer_input, self.model, setpoint, applied, state.regulated_attitude
+        )
+        self.observer.advance(dt, v, known + self.f_k)
         return OuterLoopOutput(setpoint, OuterLoopInternals(f_hat, accel, v_ref, v_ref_rate))

@@ -11,7 +11,29 @@ import math
 
 import numpy as np
 
-from groundctl.control.types import AttitudeThrustSetpoint, KnownModel, OutputLimits, Vec
+from groundctl.control.rotations import rotation_from_quat
+from groundctl.control.types import (
+    AttitudeThrustSetpoint,
+    ConfigError,
+    KnownModel,
+    OutputLimits,
+    Vec,
+)
+
+OBSERVER_INPUTS = ("realised", "commanded")
+"""What a disturbance observer is told the vehicle applied (DESIGN 3.2.4):
+
+- ``realised``: eq. (3) on the *measured* attitude times the commanded thrust, the
+  thrust direction the vehicle actually has (its own estimate of it, when known: the one
+  its attitude loop regulates). The attitude loop's lag is then plant, not
+  disturbance, and the observer leaves the velocity loop: its characteristic equation
+  is ``s + k_v A(s)`` for an attitude loop ``A(s)``.
+- ``commanded``: the virtual control computed this tick (after the clamps), the paper's
+  literal eq. (20). Every lag of the attitude loop becomes "disturbance", and
+  ``f̂ = z2 + l e`` feeds velocity back with gain ``l``: the velocity loop's
+  high-frequency gain is ``k_v + l`` (``k_v + 4ω`` for CFO2), which a slow attitude
+  loop cannot carry.
+"""
 
 
 def limit_tilt(horizontal: Vec, max_tilt: float) -> tuple[Vec, bool]:
@@ -46,6 +68,44 @@ def body_z_horizontal(roll: float, pitch: float, yaw: float) -> Vec:
     sp = math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
     return np.array([cr * cy * sp + sr * sy, cr * sy * sp - sr * cy])
+
+
+def check_observer_input(controller: str, value: str) -> None:
+    """ConfigError unless ``value`` is one of :data:`OBSERVER_INPUTS`."""
+    if value not in OBSERVER_INPUTS:
+        raise ConfigError(
+            f"{controller} observer_input must be one of {', '.join(OBSERVER_INPUTS)}, "
+            f"got {value!r}"
+        )
+
+
+def realised_virtual_control(model: KnownModel, thrust: float, attitude: Vec) -> Vec:
+    """Eq. (3) on a measured attitude: the virtual control ``u = (u_x, u_y, U)`` that
+    normalised ``thrust`` along the body z axis of ``attitude`` (quaternion FRD → NED)
+    realises — the horizontal body-z components and the vertical thrust in N."""
+    body_z = rotation_from_quat(attitude)[:, 2]
+    return np.array([body_z[0], body_z[1], thrust * model.max_thrust * body_z[2]])
+
+
+def observer_input(
+    kind: str,
+    model: KnownModel,
+    setpoint: AttitudeThrustSetpoint,
+    applied: Vec,
+    attitude: Vec,
+) -> Vec:
+    """``b u`` of eq. (6) to feed a velocity-loop observer this tick (see
+    :data:`OBSERVER_INPUTS`), with the model's ``b``: ``u`` is the commanded virtual control
+    ``applied`` (from :func:`setpoint_from_virtual_control`) or the one realised along the
+    measured ``attitude``. Either way ``f̂`` absorbs the model's own errors (``b`` takes
+    ``T/m = g``); only the attitude loop's lag is left out of it in the realised reading."""
+    u = (
+        realised_virtual_control(model, setpoint.thrust, attitude)
+        if kind == "realised"
+        else applied
+    )
+    result: Vec = model.input_gain * u
+    return result
 
 
 def setpoint_from_virtual_control(

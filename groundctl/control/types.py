@@ -119,11 +119,23 @@ class OutputLimits:
 
 @dataclass(frozen=True)
 class VehicleState:
-    """Estimated translational state in NED and attitude (quaternion body FRD → NED)."""
+    """Estimated translational state in NED and attitude (quaternion body FRD → NED).
+
+    ``vehicle_attitude`` is the autopilot's own attitude estimate (PX4's
+    ATTITUDE_QUATERNION), the one its attitude loop regulates: the realised observer
+    input is computed on it when known, so that a gap between the autopilot's estimate
+    and the mocap's truth is a disturbance the observer sees, not an unobserved error.
+    """
 
     position: Vec
     velocity: Vec
     attitude: Vec = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    vehicle_attitude: Vec | None = None
+
+    @property
+    def regulated_attitude(self) -> Vec:
+        """The attitude the vehicle's attitude loop tracks: its own estimate if known."""
+        return self.attitude if self.vehicle_attitude is None else self.vehicle_attitude
 
 
 @dataclass(frozen=True)

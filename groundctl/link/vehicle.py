@@ -199,6 +199,21 @@ class VehicleLink:
         with self._lock:
             return self._snapshot
 
+    def regulated_attitude(self, now: float, max_age: float = 0.05) -> Vec | None:
+        """The autopilot's own attitude estimate if it is at most ``max_age`` s old."""
+        s = self.snapshot()
+        return s.attitude if now - s.attitude_time <= max_age else None
+
+    async def stream_attitude(self, rate_hz: float = 200.0) -> CommandResult:
+        """Ask for ATTITUDE_QUATERNION at ``rate_hz`` (PX4's onboard default is 50 Hz):
+        the realised observer input is computed on it every control tick."""
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        return await self._command(
+            f"attitude stream at {rate_hz:g} Hz",
+            lambda: TelemetryAsync(self.system).set_rate_attitude_quaternion(rate_hz),
+        )
+
     def heartbeat_age(self, now: float | None = None) -> float:
         """s since the autopilot's last HEARTBEAT (inf: none yet)."""
         return (time.monotonic() if now is None else now) - self.snapshot().heartbeat_time

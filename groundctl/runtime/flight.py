@@ -236,7 +236,8 @@ async def fly(
             assert sample is not None
             if hasattr(controller, "in_air"):  # PX4-PID's hover-thrust estimator gate
                 controller.in_air = px4_in_air(t, sample.position)
-            state = VehicleState(sample.position, sample.velocity, sample.attitude)
+            state = VehicleState(sample.position, sample.velocity, sample.attitude,
+                                 link.regulated_attitude(now))  # fmt: skip
             tick = time.perf_counter_ns()
             out = controller.step(dt, state, reference)
             step_us = (time.perf_counter_ns() - tick) / 1e3

@@ -156,6 +156,7 @@ async def vehicle_session(
         async with connect(connect_url, timeout) as system:
             link = VehicleLink(system, say)
             link.start()
+            await link.stream_attitude()
             forwarder = None
             if mocap is not None:
                 forwarder = VisionForwarder(system, mocap, rate_hz=50.0)

@@ -10,9 +10,11 @@ from groundctl.control.thrust import (
     attitude_from_body_z,
     body_z_horizontal,
     limit_tilt,
+    observer_input,
+    realised_virtual_control,
     setpoint_from_virtual_control,
 )
-from groundctl.control.types import KnownModel, OutputLimits
+from groundctl.control.types import ConfigError, KnownModel, OutputLimits, VehicleState
 
 MODEL = KnownModel(mass=2.125, max_thrust=46.3)
 RNG = np.random.default_rng(42)
@@ -93,3 +95,40 @@ def test_infeasible_horizontal_demand_is_limited_not_nan():
         np.array([5.0, 5.0, 10.0]), 0.0, MODEL, OutputLimits()
     )
     assert setpoint.tilt_limited and math.isfinite(setpoint.roll) and math.isfinite(setpoint.pitch)
+
+
+def test_the_realised_input_is_eq_3_on_the_measured_attitude():
+    """u_x, u_y: the measured body z's horizontal part; U: the commanded thrust (N)
+    times the measured cos φ cos θ — the virtual control the vehicle really applies."""
+    for _ in range(200):
+        roll, pitch, yaw = RNG.uniform(-0.6, 0.6, 3)
+        thrust = RNG.uniform(0.2, 0.9)
+        u = realised_virtual_control(MODEL, thrust, quat_from_euler(roll, pitch, yaw))
+        np.testing.assert_allclose(u[:2], body_z_horizontal(roll, pitch, yaw), atol=1e-12)
+        expected_u = thrust * MODEL.max_thrust * math.cos(roll) * math.cos(pitch)
+        assert u[2] == pytest.approx(expected_u, rel=1e-12)
+
+
+def test_the_observer_is_told_the_realised_or_the_commanded_input():
+    setpoint, applied = setpoint_from_virtual_control(
+        np.array([0.1, -0.05, 20.0]), 0.3, MODEL, OutputLimits()
+    )
+    lagging = quat_from_euler(0.02, -0.01, 0.3)  # the attitude loop has not got there yet
+    commanded = observer_input("commanded", MODEL, setpoint, applied, lagging)
+    realised = observer_input("realised", MODEL, setpoint, applied, lagging)
+    np.testing.assert_allclose(commanded, MODEL.input_gain * applied)
+    np.testing.assert_allclose(
+        realised, MODEL.input_gain * realised_virtual_control(MODEL, setpoint.thrust, lagging)
+    )
+    assert not np.allclose(commanded, realised)
+    with pytest.raises(ConfigError, match="observer_input"):
+        from groundctl.control.registry import make_config
+
+        make_config("cfo-mcpcc", {"observer_input": "measured"})
+
+
+def test_the_autopilots_own_attitude_is_the_one_regulated():
+    mocap, own = quat_from_euler(0.01, 0.0, 0.0), quat_from_euler(0.03, 0.0, 0.0)
+    assert np.array_equal(VehicleState(np.zeros(3), np.zeros(3), mocap).regulated_attitude, mocap)
+    state = VehicleState(np.zeros(3), np.zeros(3), mocap, own)
+    assert np.array_equal(state.regulated_attitude, own)

@@ -8,7 +8,11 @@ import numpy as np
 
 from groundctl.control.observers import LESO
 from groundctl.control.poles import validate_poles
-from groundctl.control.thrust import setpoint_from_virtual_control
+from groundctl.control.thrust import (
+    check_observer_input,
+    observer_input,
+    setpoint_from_virtual_control,
+)
 from groundctl.control.types import (
     KnownModel,
     OuterLoopInternals,
@@ -26,12 +30,17 @@ class LADRCConfig:
     k_a1: float = 0.3
     k_a2: float = 2.0
     eso_betas: tuple[float, float] = (14.0, 49.0)
+    observer_input: str = "realised"
+    """What the observer is told was applied: ``realised`` (eq. 3 on the measured
+    attitude × commanded thrust) or ``commanded`` (the paper's literal eq. 20); see
+    :data:`groundctl.control.thrust.OBSERVER_INPUTS`."""
     limits: OutputLimits = field(default_factory=OutputLimits)
 
     def __post_init__(self) -> None:
         validate_poles("LADRC", "k_a1", self.k_a1)
         validate_poles("LADRC", "k_a2", self.k_a2)
         validate_poles("LADRC", "eso_betas", self.eso_betas)
+        check_observer_input("LADRC", self.observer_input)
 
 
 class LADRCPositionController:
@@ -61,6 +70,9 @@ class LADRCPositionController:
         setpoint, applied = setpoint_from_virtual_control(
             u, reference.yaw, self.model, self.config.limits
         )
-        self.eso.advance(dt, v, self.b * applied)
+        known = observer_input(
+            self.config.observer_input, self.model, setpoint, applied, state.regulated_attitude
+        )
+        self.eso.advance(dt, v, known)
         internals = OuterLoopInternals(f_total - self.f_k, accel, v_cmd, self._no_rate)
         return OuterLoopOutput(setpoint, internals)

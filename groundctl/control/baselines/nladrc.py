@@ -18,7 +18,11 @@ import numpy as np
 from groundctl.control.differentiators import HanTD, fhan
 from groundctl.control.observers import NESO
 from groundctl.control.poles import validate_poles
-from groundctl.control.thrust import setpoint_from_virtual_control
+from groundctl.control.thrust import (
+    check_observer_input,
+    observer_input,
+    setpoint_from_virtual_control,
+)
 from groundctl.control.types import (
     ConfigError,
     KnownModel,
@@ -43,6 +47,10 @@ class NLADRCConfig:
     beta02: float = 600.0
     beta03: float = 2000.0
     delta_eso: float = 0.01
+    observer_input: str = "realised"
+    """What the observer is told was applied: ``realised`` (eq. 3 on the measured
+    attitude × commanded thrust) or ``commanded`` (the paper's literal eq. 20); see
+    :data:`groundctl.control.thrust.OBSERVER_INPUTS`."""
     limits: OutputLimits = field(default_factory=OutputLimits)
 
     def __post_init__(self) -> None:
@@ -51,6 +59,7 @@ class NLADRCConfig:
         for name in ("h_td", "h_nlsef"):
             if not (getattr(self, name) >= 1.0):
                 raise ConfigError(f"NLADRC {name} is in control periods and must be >= 1")
+        check_observer_input("NLADRC", self.observer_input)
 
 
 class NLADRCPositionController:
@@ -81,6 +90,9 @@ class NLADRCPositionController:
         accel = -fhan(v1 - z1, cfg.c_nlsef * (v2 - z2), cfg.r_nlsef, self.h1)
         u = (accel - z3) / self.b
         setpoint, applied = setpoint_from_virtual_control(u, reference.yaw, self.model, cfg.limits)
-        self.neso.advance(dt, state.position, self.b * applied)
+        known = observer_input(
+            cfg.observer_input, self.model, setpoint, applied, state.regulated_attitude
+        )
+        self.neso.advance(dt, state.position, known)
         internals = OuterLoopInternals(z3 - self.f_k, accel, v2, self._no_rate)
         return OuterLoopOutput(setpoint, internals)

@@ -19,7 +19,11 @@ import numpy as np
 
 from groundctl.control.observers import LESO
 from groundctl.control.poles import validate_poles
-from groundctl.control.thrust import setpoint_from_virtual_control
+from groundctl.control.thrust import (
+    check_observer_input,
+    observer_input,
+    setpoint_from_virtual_control,
+)
 from groundctl.control.types import (
     ConfigError,
     KnownModel,
@@ -44,6 +48,10 @@ class NLMPCConfig:
     r_input: float = 0.1
     prediction_dt: float = 0.1
     disturbance_betas: tuple[float, float] = (14.0, 49.0)
+    observer_input: str = "realised"
+    """What the observer is told was applied: ``realised`` (eq. 3 on the measured
+    attitude × commanded thrust) or ``commanded`` (the paper's literal eq. 20); see
+    :data:`groundctl.control.thrust.OBSERVER_INPUTS`."""
     tolerance: float = 1e-7
     max_iterations: int = 500
     limits: OutputLimits = field(default_factory=OutputLimits)
@@ -62,6 +70,7 @@ class NLMPCConfig:
         for name in ("q_position", "q_velocity", "r_input", "prediction_dt", "tolerance"):
             validate_poles("NLMPC", name, getattr(self, name))
         validate_poles("NLMPC", "disturbance_betas", self.disturbance_betas)
+        check_observer_input("NLMPC", self.observer_input)
 
 
 def condensed_qp(config: NLMPCConfig) -> tuple[Vec, Vec, Vec]:
@@ -142,6 +151,9 @@ class NLMPCPositionController:
         setpoint, applied = setpoint_from_virtual_control(
             u, reference.yaw, self.model, self.config.limits
         )
-        self.observer.advance(dt, v, self.b * applied + self.f_k)
+        known = observer_input(
+            self.config.observer_input, self.model, setpoint, applied, state.regulated_attitude
+        )
+        self.observer.advance(dt, v, known + self.f_k)
         internals = OuterLoopInternals(f_hat, accel, reference.velocity, self._no_rate)
         return OuterLoopOutput(setpoint, internals)
