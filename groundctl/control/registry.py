@@ -116,6 +116,11 @@ def make_config(name: str, overrides: Mapping[str, Any] | None = None) -> Any:
     return _replace(spec.config_type(), overrides or {}, name)
 
 
+def with_overrides(config: Any, overrides: Mapping[str, Any], where: str) -> Any:
+    """``config`` with ``overrides`` applied and validated (lists become tuples)."""
+    return _replace(config, overrides, where)
+
+
 def make_controller(
     name: str, model: KnownModel, dt: float | None = None, config: Any = None
 ) -> OuterLoopController:
@@ -132,3 +137,36 @@ def make_controller(
         return spec.build(config, model, step)
     except ConfigError as exc:
         raise ConfigError(f"{name} at {1.0 / step:g} Hz: {exc}") from None
+
+
+def scaled_overrides(name: str, s: float, o: float, base: Any = None) -> dict[str, Any]:
+    """Config overrides for ``name`` with feedback bandwidth × ``s`` and observer
+    bandwidth × ``o`` from ``base`` (default: the published config): gains that are
+    rates scale by the factor, products of two rates by its square (an ESO's β2 = ω²,
+    β3 = ω³), time constants by its inverse. The bench's bounded re-tune and the
+    stability check's suggestions search this family."""
+    base = make_config(name) if base is None else base
+    if name in ("cfo-mcpcc", "ieso-mcpcc"):
+        return {
+            "k_p": [k * s for k in base.k_p],
+            "k_v": [k * s for k in base.k_v],
+            "hod_c": [c * s for c in base.hod_c],
+            "observer_omega": [w * o for w in base.observer_omega],
+        }
+    if name == "ladrc":
+        b1, b2 = base.eso_betas
+        return {"k_a1": base.k_a1 * s, "k_a2": base.k_a2 * s, "eso_betas": [b1 * o, b2 * o * o]}
+    if name == "nladrc":
+        return {
+            "h_nlsef": base.h_nlsef / s,
+            "beta01": base.beta01 * o,
+            "beta02": base.beta02 * o**2,
+            "beta03": base.beta03 * o**3,
+        }
+    if name == "nlmpc":
+        b1, b2 = base.disturbance_betas
+        return {"r_input": base.r_input / s**2, "disturbance_betas": [b1 * o, b2 * o * o]}
+    if name == "px4-pid":  # no observer: o has no meaning, the search is over s alone
+        keys = ("xy_p", "z_p", "xy_vel_p", "xy_vel_i", "xy_vel_d", "z_vel_p", "z_vel_i", "z_vel_d")
+        return {key: getattr(base, key) * s for key in keys}
+    raise ConfigError(f"no bandwidth scaling for controller {name!r}")

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from groundctl.bench.tuning import scaled_overrides, tune
-from groundctl.control.registry import CONTROLLERS, make_config
+from groundctl.bench.tuning import tune
+from groundctl.control.registry import CONTROLLERS, make_config, scaled_overrides
 from groundctl.control.types import ConfigError
 
 

@@ -1,0 +1,317 @@
+"""Will this outer loop be stable on the attitude loop the vehicle actually has?
+(DESIGN 3.2.4)
+
+The check breaks the loop where groundctl meets the vehicle — at the tilt (or thrust)
+setpoint — and measures the controller as implemented, as a black box behind the one
+:class:`~groundctl.control.outer.OuterLoopController` interface. A small multisine is
+sent into the identified :class:`~groundctl.control.attitude_loop.AttitudeLoopModel`;
+its exact steady-state response moves the vehicle; that motion reaches the controller
+through the real measurement path (mocap samples at their rate and latency, groundctl's
+velocity filter, the vehicle's own attitude a few ms late); the controller's answer at
+each line gives ``L(jω) = −ZOH(jω)·answer/probe``. Gain and phase margins follow, and
+the Nyquist criterion — the loop has no unstable open-loop poles, and its integrators
+are counted from the low-frequency slope — says whether the closed loop is stable.
+
+The margins are those of the loop broken at the autopilot's input: the gain margin is
+how much the attitude loop's (or the thrust's) gain may grow or shrink, the phase margin
+how much more lag it may have, before the loop oscillates.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from groundctl.control.attitude_loop import AttitudeLoopModel
+from groundctl.control.outer import OuterLoopController
+from groundctl.control.registry import make_controller, scaled_overrides, with_overrides
+from groundctl.control.rotations import quat_from_euler
+from groundctl.control.types import ConfigError, KnownModel, Reference, Vec, VehicleState
+
+Complex = npt.NDArray[np.complex128]
+AXES = ("horizontal", "vertical")
+MIN_PHASE_MARGIN_DEG = 30.0
+MIN_GAIN_MARGIN_DB = 6.0
+IGNORED_GAIN_DB = 30.0
+"""A phase crossing where ``|L|`` exceeds this (a loop gain that would have to fall 30×)
+is not a gain margin: a type-2 loop's phase hugs −180° at low frequency."""
+
+
+class VelocityEstimator(Protocol):
+    """Velocity from mocap positions (:class:`groundctl.mocap.source.VelocityFilter`)."""
+
+    def update(self, t: float, position: Vec) -> Vec: ...
+
+
+@dataclass(frozen=True)
+class MeasurementPath:
+    """How the vehicle's motion reaches the outer loop."""
+
+    pose_rate_hz: float = 120.0
+    pose_latency: float = 0.005
+    """s from the pose's instant to its arrival (mocap latency plus transport)."""
+    attitude_latency: float = 0.005
+    """s: the vehicle's own attitude estimate (ATTITUDE_QUATERNION) on arrival."""
+    differentiated: bool = True
+    """Velocity by differencing positions (mocap); ``False``: the vehicle's own velocity
+    arrives with the position (``--position-source telemetry``)."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.pose_rate_hz) and self.pose_rate_hz > 0.0):
+            raise ConfigError(f"pose rate must be > 0 Hz, got {self.pose_rate_hz!r}")
+        for name in ("pose_latency", "attitude_latency"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise ConfigError(f"{name} must be in [0, 1] s, got {value!r}")
+
+
+@dataclass(frozen=True)
+class LoopResponse:
+    """``L(jω)`` of one axis at the probe's line frequencies."""
+
+    axis: str
+    frequency_hz: Vec
+    response: Complex
+
+
+@dataclass(frozen=True)
+class AxisMargins:
+    axis: str
+    stable: bool
+    """Nyquist: no closed-loop pole in the right half-plane."""
+    phase_margin_deg: float
+    crossover_hz: float
+    """Where the phase margin is taken (the gain crossover with the least margin)."""
+    gain_margin_db: float
+    """The smaller of the increase and the decrease of loop gain that destabilise."""
+    gain_margin_hz: float
+
+    def meets(self, phase_margin_deg: float, gain_margin_db: float) -> bool:
+        return (
+            self.stable
+            and self.phase_margin_deg >= phase_margin_deg
+            and self.gain_margin_db >= gain_margin_db
+        )
+
+    def describe(self) -> str:
+        if not self.stable:
+            return f"{self.axis}: UNSTABLE"
+        gm = "∞" if math.isinf(self.gain_margin_db) else f"{self.gain_margin_db:.1f} dB"
+        at = "" if math.isnan(self.gain_margin_hz) else f" at {self.gain_margin_hz:.2f} Hz"
+        return (
+            f"{self.axis}: phase margin {self.phase_margin_deg:.0f}° at "
+            f"{self.crossover_hz:.2f} Hz, gain margin {gm}{at}"
+        )
+
+
+@dataclass(frozen=True)
+class StabilityReport:
+    controller: str
+    attitude_loop: AttitudeLoopModel
+    axes: tuple[AxisMargins, ...]
+    min_phase_margin_deg: float = MIN_PHASE_MARGIN_DEG
+    min_gain_margin_db: float = MIN_GAIN_MARGIN_DB
+
+    @property
+    def ok(self) -> bool:
+        return all(a.meets(self.min_phase_margin_deg, self.min_gain_margin_db) for a in self.axes)
+
+    def describe(self) -> str:
+        verdict = "meets" if self.ok else "MISSES"
+        need = f"{self.min_phase_margin_deg:g}° / {self.min_gain_margin_db:g} dB"
+        return (
+            f"{self.controller} {verdict} the margins ({need}) on {self.attitude_loop.describe()}: "
+            + "; ".join(a.describe() for a in self.axes)
+        )
+
+
+def _probe_lines(record: float, low_hz: float, high_hz: float, count: int) -> Vec:
+    """Line frequencies on exact bins of the record, about log-spaced."""
+    bins = np.unique(np.round(np.geomspace(low_hz, high_hz, count) * record)).astype(int)
+    result: Vec = bins[bins >= 1] / record
+    return result
+
+
+def loop_response(
+    controller: OuterLoopController,
+    model: KnownModel,
+    loop: AttitudeLoopModel,
+    dt: float,
+    axis: str,
+    path: MeasurementPath,
+    velocity_filter: Callable[[], VelocityEstimator] | None,
+    record: float = 51.2,
+    settle: float = 20.0,
+    lines: int = 40,
+) -> LoopResponse:
+    """Measure ``L(jω)`` of ``controller`` (fresh, not yet reset) on ``axis``.
+
+    The vehicle hovers 1 m up at the model's hover thrust; the probe's lines are
+    0.004 rad (or normalised thrust) each above 0.5 Hz, falling as f² below it, so the
+    motion stays millimetres and every controller answers in its linear range."""
+    if axis not in AXES:
+        raise ConfigError(f"axis must be one of {AXES}, got {axis!r}")
+    if path.differentiated and velocity_filter is None:
+        raise ConfigError("a differentiated measurement path needs a velocity filter")
+    freq = _probe_lines(record, 0.03, min(8.0, 0.4 / dt), lines)
+    omega = 2.0 * math.pi * freq
+    k = np.arange(len(freq))
+    amplitude = 0.004 * np.minimum(1.0, (freq / 0.5) ** 2)
+    phase = -math.pi * k * (k - 1) / len(freq)  # Schroeder: a low crest factor
+    horizontal = axis == "horizontal"
+    realised = loop.tilt_response(omega) if horizontal else loop.thrust_response(omega)
+    to_accel = -model.gravity if horizontal else -model.max_thrust / model.mass
+    command = amplitude * np.exp(1j * phase)  # phasors of the probe, sin convention
+    accel = command * realised * to_accel
+    hover = np.array([0.0, 0.0, -1.0])
+    axis_index = 0 if horizontal else 2
+
+    def at(phasors: Complex, t: npt.NDArray[np.floating[Any]]) -> Vec:
+        result: Vec = np.imag(np.exp(1j * np.outer(t, omega)) @ phasors)
+        return result
+
+    total = settle + record
+    ticks = np.arange(round(total / dt)) * dt
+    samples = np.arange(math.ceil(total * path.pose_rate_hz) + 1) / path.pose_rate_hz
+    positions = at(accel / (1j * omega) ** 2, samples)
+    velocities = at(accel / (1j * omega), samples)
+    tilts_sampled = at(command * realised, samples) if horizontal else np.zeros(len(samples))
+    vehicle_tilt = at(command * realised, ticks - path.attitude_latency) if horizontal else None
+    arrivals = samples + path.pose_latency
+    estimator = velocity_filter() if velocity_filter is not None else None
+
+    def pose(j: int) -> tuple[Vec, Vec, Vec]:
+        p = hover.copy()
+        p[axis_index] += positions[j]
+        v = np.zeros(3)
+        v[axis_index] = velocities[j]
+        if estimator is not None:
+            v = estimator.update(float(samples[j]), p)
+        return p, v, quat_from_euler(0.0, float(tilts_sampled[j]), 0.0)
+
+    reference = Reference(hover.copy())
+    controller.reset(VehicleState(hover.copy(), np.zeros(3)), reference)
+    answer = np.empty(len(ticks))
+    j_next = 0
+    p, v, q = hover.copy(), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+    for n, t in enumerate(ticks):
+        while j_next < len(samples) and arrivals[j_next] <= t + 1e-12:
+            p, v, q = pose(j_next)
+            j_next += 1
+        q_vehicle = (
+            quat_from_euler(0.0, float(vehicle_tilt[n]), 0.0) if vehicle_tilt is not None else q
+        )
+        out = controller.step(dt, VehicleState(p, v, q, q_vehicle), reference)
+        sp = out.setpoint
+        answer[n] = sp.pitch if horizontal else sp.thrust - model.hover_thrust
+    window = ticks >= settle
+    basis = np.exp(-1j * np.outer(omega, ticks[window]))
+    answered = basis @ answer[window]
+    probed = basis @ at(command, ticks[window])
+    hold = np.exp(-0.5j * omega * dt) * np.sinc(omega * dt / (2.0 * math.pi))
+    response: Complex = -hold * answered / probed
+    return LoopResponse(axis, freq, response)
+
+
+def margins(response: LoopResponse, points: int = 4000) -> AxisMargins:
+    """Gain and phase margins of ``L(jω)`` and the Nyquist verdict, on a dense log grid
+    interpolated (magnitude in dB, unwrapped phase) between the measured lines."""
+    f = response.frequency_hz
+    gain_db = 20.0 * np.log10(np.abs(response.response))
+    phase = np.unwrap(np.angle(response.response))
+    # Integrators at low frequency: the slope of |L| there, -20 dB/decade each.
+    slope = (gain_db[1] - gain_db[0]) / np.log10(f[1] / f[0])
+    integrators = max(0, round(-slope / 20.0))
+    phase += 2.0 * math.pi * round((-integrators * math.pi / 2 - phase[0]) / (2.0 * math.pi))
+    grid = np.geomspace(f[0], f[-1], points)
+    log_f = np.log10(f)
+    g = np.interp(np.log10(grid), log_f, gain_db)
+    ph = np.interp(np.log10(grid), log_f, phase)
+    loop = 10.0 ** (g / 20.0) * np.exp(1j * ph)
+    one_plus = np.unwrap(np.angle(1.0 + loop))
+    one_plus += 2.0 * math.pi * round((ph[0] - one_plus[0]) / (2.0 * math.pi))
+    # Closed-loop RHP poles Z = -(arg(1 + L) at high frequency)/π (module docstring).
+    unstable = round(-one_plus[-1] / math.pi)
+    stable = unstable <= 0 and abs(g[-1]) > 0.0 and g[-1] < 0.0
+    pm, wc = math.inf, math.nan
+    for i in np.nonzero(np.diff(np.sign(g)))[0]:
+        x = g[i] / (g[i] - g[i + 1])
+        at_phase = math.degrees(ph[i] + x * (ph[i + 1] - ph[i]))
+        margin = (at_phase + 180.0 + 180.0) % 360.0 - 180.0
+        if margin < pm:
+            pm, wc = margin, float(grid[i] * (grid[i + 1] / grid[i]) ** x)
+    gm, wg = math.inf, math.nan
+    turns = (ph + math.pi) / (2.0 * math.pi)  # integer where the phase is -180° + k·360°
+    for i in np.nonzero(np.diff(np.floor(turns)))[0]:
+        crossing = math.floor(max(turns[i], turns[i + 1]))  # the integer between them
+        x = (crossing - turns[i]) / (turns[i + 1] - turns[i])
+        level = abs(g[i] + x * (g[i + 1] - g[i]))
+        if level < min(gm, IGNORED_GAIN_DB):
+            gm, wg = level, float(grid[i] * (grid[i + 1] / grid[i]) ** x)
+    return AxisMargins(response.axis, bool(stable), pm, wc, gm, wg)
+
+
+def check(
+    name: str,
+    config: Any,
+    model: KnownModel,
+    loop: AttitudeLoopModel,
+    rate_hz: float,
+    path: MeasurementPath,
+    velocity_filter: Callable[[], VelocityEstimator] | None,
+    axes: Sequence[str] = AXES,
+) -> StabilityReport:
+    """Margins of controller ``name`` with ``config`` at ``rate_hz`` on ``loop``."""
+    dt = 1.0 / rate_hz
+    measured = tuple(
+        margins(
+            loop_response(
+                make_controller(name, model, dt, config),
+                model,
+                loop,
+                dt,
+                axis,
+                path,
+                velocity_filter,
+            )
+        )
+        for axis in axes
+    )
+    return StabilityReport(name, loop, measured)
+
+
+FEEDBACK_SCALES = (1.0, 0.85, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)
+OBSERVER_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25)
+
+
+def suggest(
+    name: str,
+    config: Any,
+    model: KnownModel,
+    loop: AttitudeLoopModel,
+    rate_hz: float,
+    path: MeasurementPath,
+    velocity_filter: Callable[[], VelocityEstimator] | None,
+) -> tuple[dict[str, Any], StabilityReport] | None:
+    """The fastest gain set of the bench's bandwidth family (feedback × s, observer × o,
+    from ``config``) that meets the margins: the largest common scale that does, then
+    the observer raised back as far as it still does. ``None`` if none does."""
+    for s in FEEDBACK_SCALES:
+        observers = (
+            [1.0] if name == "px4-pid" else sorted({o for o in OBSERVER_SCALES if o >= s} | {s})
+        )
+        for o in reversed(observers):
+            overrides = scaled_overrides(name, s, o, config)
+            try:
+                candidate = with_overrides(config, overrides, name)
+                report = check(name, candidate, model, loop, rate_hz, path, velocity_filter)
+            except ConfigError:
+                continue
+            if report.ok:
+                return overrides, report
+    return None

@@ -1,0 +1,96 @@
+"""The stability check against loops whose margins are known in closed form."""
+
+import math
+
+import numpy as np
+import pytest
+
+from groundctl.control.attitude_loop import AttitudeLoopModel
+from groundctl.control.registry import make_config, make_controller
+from groundctl.control.stability import (
+    LoopResponse,
+    MeasurementPath,
+    check,
+    loop_response,
+    margins,
+)
+from groundctl.control.types import KnownModel
+from groundctl.mocap.source import VelocityFilter
+
+MODEL = KnownModel(mass=2.0, max_thrust=40.0)
+EXACT = MeasurementPath(pose_rate_hz=1000.0, pose_latency=0.0, attitude_latency=0.0,
+                        differentiated=False)  # fmt: skip
+
+
+def integrator_with_delay(k, tau, freq):
+    s = 2j * math.pi * freq
+    return LoopResponse("horizontal", freq, k * np.exp(-tau * s) / s)
+
+
+@pytest.mark.parametrize(("k", "tau"), [(2.0, 0.1), (5.0, 0.05), (1.0, 0.3)])
+def test_margins_of_an_integrator_with_delay(k, tau):
+    """L = k e^{-τs}/s: crossover at ω = k, PM = 90° − kτ, phase −180° at ω = π/(2τ)
+    where |L| = 2kτ/π."""
+    m = margins(integrator_with_delay(k, tau, np.geomspace(0.01, 20.0, 60)))
+    assert m.stable
+    assert m.crossover_hz == pytest.approx(k / (2 * math.pi), rel=1e-3)
+    assert m.phase_margin_deg == pytest.approx(90.0 - math.degrees(k * tau), abs=0.05)
+    assert m.gain_margin_hz == pytest.approx(1.0 / (4 * tau), rel=5e-3)  # between lines
+    assert m.gain_margin_db == pytest.approx(-20 * math.log10(2 * k * tau / math.pi), abs=0.02)
+
+
+def test_a_loop_past_its_gain_margin_is_unstable():
+    """k τ > π/2: the Nyquist plot encircles −1 (a pair of right-half-plane poles)."""
+    m = margins(integrator_with_delay(20.0, 0.1, np.geomspace(0.01, 20.0, 80)))
+    assert not m.stable
+    assert m.phase_margin_deg < 0
+
+
+def test_the_probe_measures_the_controller_as_implemented():
+    """CFO-MCPCC, realised input, exact model: the observer sees no disturbance and stays
+    out of the loop, so L = A (k_v (s + k_p) + k_p D(s))/s², D the HOD2 derivative
+    s(h1 s + h2)/(s² + h1 s + h2). Measured at 1 kHz through an exact path."""
+    loop = AttitudeLoopModel(order=2, delay=0.02, natural_frequency=8.0, damping=0.6)
+    config = make_config("cfo-mcpcc", {"k_p": [0.8, 0.8, 2.0], "k_v": [2.5, 2.5, 3.0]})
+    dt = 1e-3
+    measured = loop_response(make_controller("cfo-mcpcc", MODEL, dt, config), MODEL, loop, dt,
+                             "horizontal", EXACT, None, record=25.6, settle=10.0)  # fmt: skip
+    f = measured.frequency_hz
+    s = 2j * math.pi * f
+    k_p, k_v, c = 0.8, 2.5, config.hod_c[0]
+    h1, h2 = 4 * c, 3 * c * c
+    derivative = s * (h1 * s + h2) / (s * s + h1 * s + h2)
+    expected = loop.tilt_response(2 * math.pi * f) * (k_v * (s + k_p) + k_p * derivative) / s**2
+    band = f < 3.0  # forward Euler at 1 ms: within a percent and a degree below 3 Hz
+    np.testing.assert_allclose(np.abs(measured.response[band]), np.abs(expected[band]), rtol=0.02)
+    phase_error = np.degrees(np.angle(measured.response[band] / expected[band]))
+    assert np.max(np.abs(phase_error)) < 1.5
+
+
+def test_a_pure_velocity_loop_has_the_analytic_margins():
+    """With k_p → 0 the MCPCC velocity loop on a delay-only attitude loop is
+    L = k_v e^{-τs}/s (times the 1 ms hold): the margins of the first test."""
+    k_v, tau = 3.0, 0.08
+    loop = AttitudeLoopModel(order=1, delay=tau)
+    config = make_config("cfo-mcpcc", {"k_p": [1e-6, 1e-6, 1.0], "k_v": [k_v, k_v, 3.0]})
+    report = check("cfo-mcpcc", config, MODEL, loop, 1000.0, EXACT, None, axes=["horizontal"])
+    (m,) = report.axes
+    hold = math.degrees(k_v * 1e-3 / 2)
+    assert m.phase_margin_deg == pytest.approx(90 - math.degrees(k_v * tau) - hold, abs=0.5)
+    assert m.gain_margin_db == pytest.approx(-20 * math.log10(2 * k_v * tau / math.pi), abs=0.3)
+
+
+def test_commanded_input_loses_the_margin_the_realised_input_keeps():
+    """On a PX4-like attitude loop (T 0.25 s, 30 ms delay) the paper's literal observer
+    input puts k_v + 4ω of velocity gain in the loop; the realised one does not."""
+    loop = AttitudeLoopModel(order=1, delay=0.03, time_constant=0.25, thrust_time_constant=0.05)
+    path = MeasurementPath()
+    results = {}
+    for kind in ("commanded", "realised"):
+        gains = {"k_v": [2, 2, 2], "observer_omega": [1, 1, 1], "observer_input": kind}
+        config = make_config("cfo-mcpcc", gains)
+        report = check("cfo-mcpcc", config, MODEL, loop, 100.0, path,
+                       lambda: VelocityFilter(20.0), axes=["horizontal"])  # fmt: skip
+        results[kind] = report.axes[0]
+    assert not results["commanded"].stable
+    assert results["realised"].stable and results["realised"].phase_margin_deg > 35
