@@ -10,6 +10,7 @@ or second-order lag, fitted by ``groundctl identify`` — is what the stability 
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -38,6 +39,9 @@ class AttitudeLoopModel:
     gain: float = 1.0
     thrust_time_constant: float = 0.0
     thrust_delay: float = 0.0
+    drag: float = 0.0
+    """1/s: the translational plant's linear drag, ``v̇ = −g θ − d v`` (rotor drag; PX4's
+    SIH models ``SIH_KDV/SIH_MASS``). It adds phase lead ``atan(d/ω)`` to the loop."""
 
     def __post_init__(self) -> None:
         if self.order not in (1, 2):
@@ -46,6 +50,8 @@ class AttitudeLoopModel:
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 <= value <= 5.0):
                 raise ConfigError(f"attitude loop {name} must be in [0, 5] s, got {value!r}")
+        if not (math.isfinite(self.drag) and 0.0 <= self.drag <= 10.0):
+            raise ConfigError(f"drag must be in [0, 10] 1/s, got {self.drag!r}")
         if not (math.isfinite(self.gain) and 0.05 <= self.gain <= 20.0):
             raise ConfigError(f"attitude loop gain must be in [0.05, 20], got {self.gain!r}")
         if self.order == 2:
@@ -88,7 +94,8 @@ class AttitudeLoopModel:
         return (
             f"{shape}, delay {self.delay * 1e3:.0f} ms, gain {self.gain:.2f} "
             f"(lag {self.equivalent_lag(0.85) * 1e3:.0f} ms at 0.85 Hz); thrust "
-            f"T {self.thrust_time_constant * 1e3:.0f} ms, delay {self.thrust_delay * 1e3:.0f} ms"
+            f"T {self.thrust_time_constant * 1e3:.0f} ms, delay {self.thrust_delay * 1e3:.0f} ms; "
+            f"drag {self.drag:.2f}/s"
         )
 
 
@@ -96,48 +103,52 @@ IDEAL = AttitudeLoopModel()
 """The paper's design assumption (eq. 1): the attitude is what was commanded."""
 
 
-def _first_order_step(state: float, target: float, time_constant: float, dt: float) -> float:
-    if time_constant <= 0.0:
-        return target
-    return target + (state - target) * math.exp(-dt / time_constant)
-
-
 def simulate(model: AttitudeLoopModel, t: Vec, command: Vec, tilt: bool = True) -> Vec:
-    """The realised response at times ``t`` (uniform or not) to ``command`` held between
-    samples (zero-order hold, as a setpoint stream is): the tilt loop, or with
-    ``tilt=False`` the thrust loop. Exact discretisation of the rational part per
-    interval; the delay shifts the held command in time. Starts at rest on
-    ``command[0]``."""
+    """The realised response at times ``t`` to ``command`` held between its samples
+    (zero-order hold, as a setpoint stream is): the tilt loop, or with ``tilt=False``
+    the thrust loop. Exact: the state is propagated by the rational part's matrix
+    exponential over every interval between the samples and the delayed switching
+    instants ``t + delay``. Starts at rest on ``command[0]``."""
+    from scipy.linalg import expm
+
     t = np.asarray(t, dtype=np.float64)
     u = np.asarray(command, dtype=np.float64)
     delay = model.delay if tilt else model.thrust_delay
-    index = np.searchsorted(t, t - delay, side="right") - 1
-    held = u[np.clip(index, 0, None)]  # the command in force τ s earlier (ZOH)
-    out = np.empty_like(u)
-    if not tilt or model.order == 1:
+    if tilt and model.order == 2:
+        wn, zeta, gain = model.natural_frequency, model.damping, model.gain
+        a = np.array([[0.0, 1.0], [-(wn**2), -2.0 * zeta * wn]])
+        b = np.array([0.0, gain * wn**2])
+    else:
         tau = model.time_constant if tilt else model.thrust_time_constant
         gain = model.gain if tilt else 1.0
-        y = gain * u[0]
-        out[0] = y
-        for k in range(1, len(t)):
-            y = _first_order_step(y, gain * held[k - 1], tau, t[k] - t[k - 1])
-            out[k] = y
-        return out
-    # second order: x = (y, ẏ), ẍ = ω²(K u − y) − 2ζω ẏ, exact per step via eigenvalues
-    wn, zeta = model.natural_frequency, model.damping
-    a = np.array([[0.0, 1.0], [-(wn**2), -2.0 * zeta * wn]])
-    from scipy.linalg import expm
+        if tau <= 0.0:  # no lag: the delayed, held command itself
+            index = np.searchsorted(t + delay, t, side="right") - 1
+            return gain * u[np.clip(index, 0, None)]
+        a = np.array([[-1.0 / tau]])
+        b = np.array([gain / tau])
+    steps: dict[float, tuple[Vec, Vec]] = {}
 
-    cache: dict[float, tuple[Vec, Vec]] = {}
-    x = np.array([model.gain * u[0], 0.0])
-    out[0] = x[0]
-    for k in range(1, len(t)):
-        dt = round(float(t[k] - t[k - 1]), 9)
-        if dt not in cache:
+    def propagate(x: Vec, dt: float, value: float) -> Vec:
+        key = round(dt, 12)
+        if key not in steps:
             phi = expm(a * dt)
-            gamma = np.linalg.solve(a, (phi - np.eye(2)) @ np.array([0.0, wn**2]))
-            cache[dt] = (phi, gamma)
-        phi, gamma = cache[dt]
-        x = phi @ x + gamma * (model.gain * held[k - 1])
-        out[k] = x[0]
+            steps[key] = (phi, np.linalg.solve(a, (phi - np.eye(len(b))) @ b))
+        phi, gamma = steps[key]
+        result: Vec = phi @ x + gamma * value
+        return result
+
+    events = np.union1d(t, t + delay)
+    x = np.zeros(len(b))
+    x[0] = gain * u[0]
+    out = np.empty_like(u)
+    out[0] = x[0]
+    k = 1
+    for start, stop in itertools.pairwise(events):
+        if start >= t[-1]:
+            break
+        j = int(np.searchsorted(t + delay, start, side="right")) - 1  # command in force
+        x = propagate(x, float(stop - start), float(u[max(j, 0)]))
+        while k < len(t) and t[k] <= stop + 1e-12:
+            out[k] = x[0]
+            k += 1
     return out

@@ -131,9 +131,10 @@ class StabilityReport:
 
 
 def _probe_lines(record: float, low_hz: float, high_hz: float, count: int) -> Vec:
-    """Line frequencies on exact bins of the record, about log-spaced."""
+    """Line frequencies on exact bins of the record, about log-spaced, with three cycles
+    at least (a slower line cannot be told from the drift fitted beside it)."""
     bins = np.unique(np.round(np.geomspace(low_hz, high_hz, count) * record)).astype(int)
-    result: Vec = bins[bins >= 1] / record
+    result: Vec = bins[bins >= 3] / record
     return result
 
 
@@ -152,8 +153,10 @@ def loop_response(
     """Measure ``L(jω)`` of ``controller`` (fresh, not yet reset) on ``axis``.
 
     The vehicle hovers 1 m up at the model's hover thrust; the probe's lines are
-    0.004 rad (or normalised thrust) each above 0.5 Hz, falling as f² below it, so the
-    motion stays millimetres and every controller answers in its linear range."""
+    0.002 rad (or normalised thrust) each above 0.5 Hz, falling as f⁴ below it: a loop
+    with four integrators (CFO2's two, the plant's two) would otherwise answer the slow
+    lines with more than its clamps allow. The motion stays millimetres and every
+    controller answers in its linear range."""
     if axis not in AXES:
         raise ConfigError(f"axis must be one of {AXES}, got {axis!r}")
     if path.differentiated and velocity_filter is None:
@@ -161,13 +164,15 @@ def loop_response(
     freq = _probe_lines(record, 0.03, min(8.0, 0.4 / dt), lines)
     omega = 2.0 * math.pi * freq
     k = np.arange(len(freq))
-    amplitude = 0.004 * np.minimum(1.0, (freq / 0.5) ** 2)
+    amplitude = 0.002 * np.minimum(1.0, (freq / 0.5) ** 4)
     phase = -math.pi * k * (k - 1) / len(freq)  # Schroeder: a low crest factor
     horizontal = axis == "horizontal"
     realised = loop.tilt_response(omega) if horizontal else loop.thrust_response(omega)
     to_accel = -model.gravity if horizontal else -model.max_thrust / model.mass
     command = amplitude * np.exp(1j * phase)  # phasors of the probe, sin convention
-    accel = command * realised * to_accel
+    s = 1j * omega
+    drag = s / (s + loop.drag) if horizontal else np.ones_like(s)  # v̇ = −g θ − d v
+    accel = command * realised * to_accel * drag
     hover = np.array([0.0, 0.0, -1.0])
     axis_index = 0 if horizontal else 2
 
@@ -176,7 +181,7 @@ def loop_response(
         return result
 
     total = settle + record
-    ticks = np.arange(round(total / dt)) * dt
+    ticks: Vec = np.arange(round(total / dt), dtype=np.float64) * dt
     samples = np.arange(math.ceil(total * path.pose_rate_hz) + 1) / path.pose_rate_hz
     positions = at(accel / (1j * omega) ** 2, samples)
     velocities = at(accel / (1j * omega), samples)
@@ -210,12 +215,23 @@ def loop_response(
         sp = out.setpoint
         answer[n] = sp.pitch if horizontal else sp.thrust - model.hover_thrust
     window = ticks >= settle
-    basis = np.exp(-1j * np.outer(omega, ticks[window]))
-    answered = basis @ answer[window]
-    probed = basis @ at(command, ticks[window])
+    phasors = _line_phasors(ticks[window], answer[window], omega)
     hold = np.exp(-0.5j * omega * dt) * np.sinc(omega * dt / (2.0 * math.pi))
-    response: Complex = -hold * answered / probed
+    response: Complex = -hold * phasors / command
     return LoopResponse(axis, freq, response)
+
+
+def _line_phasors(t: Vec, x: Vec, omega: Vec) -> Complex:
+    """Each line's phasor ``X`` (``x ∋ Im(X e^{jωt})``), fitted by least squares together
+    with a quadratic drift: a controller whose observer is in the loop holds integrators
+    (``1/(1 − H) = D/s²`` for CFO2), so its start-up transient grows as a ramp or a
+    parabola, which a plain Fourier sum would spread over every line."""
+    tau = (t - t[0]) / (t[-1] - t[0])
+    columns = [np.ones_like(t), tau, tau * tau]
+    columns += [f(np.outer(t, omega)[:, k]) for k in range(len(omega)) for f in (np.sin, np.cos)]
+    coefficients = np.linalg.lstsq(np.stack(columns, axis=1), x, rcond=None)[0][3:]
+    result: Complex = coefficients[0::2] + 1j * coefficients[1::2]
+    return result
 
 
 def margins(response: LoopResponse, points: int = 4000) -> AxisMargins:

@@ -94,3 +94,30 @@ def test_commanded_input_loses_the_margin_the_realised_input_keeps():
         results[kind] = report.axes[0]
     assert not results["commanded"].stable
     assert results["realised"].stable and results["realised"].phase_margin_deg > 35
+
+
+def test_the_vertical_probe_measures_the_observer_in_the_loop():
+    """Along z the realised input is the commanded thrust, so CFO2 stays in the loop:
+    w(1 − H) = −[k_v (k_p + s) + k_p D(s) + H s²] p with H = l(s + λ)/(s² + l s + λ l)
+    the map from v̇ − b u to f̂, and s² p = T(s) w: L = T [k_v (k_p + s) + k_p D + H s²]
+    / (s² (1 − H)), T the thrust loop."""
+    loop = AttitudeLoopModel(thrust_time_constant=0.04, thrust_delay=0.01)
+    k_p, k_v, omega = 2.0, 2.5, 1.2
+    config = make_config("cfo-mcpcc", {"k_p": [0.5, 0.5, k_p], "k_v": [2.0, 2.0, k_v],
+                                       "observer_omega": [1.0, 1.0, omega]})  # fmt: skip
+    dt = 1e-3
+    measured = loop_response(make_controller("cfo-mcpcc", MODEL, dt, config), MODEL, loop, dt,
+                             "vertical", EXACT, None, record=25.6, settle=10.0)  # fmt: skip
+    f = measured.frequency_hz
+    s = 2j * math.pi * f
+    c = config.hod_c[2]
+    h1, h2 = 4 * c, 3 * c * c
+    derivative = s * (h1 * s + h2) / (s * s + h1 * s + h2)
+    gain, lam = 4 * omega, 3 * omega / 4
+    h = gain * (s + lam) / (s * s + gain * s + lam * gain)
+    thrust = loop.thrust_response(2 * math.pi * f)
+    expected = thrust * (k_v * (k_p + s) + k_p * derivative + h * s * s) / (s * s * (1 - h))
+    band = f < 3.0
+    np.testing.assert_allclose(np.abs(measured.response[band]), np.abs(expected[band]), rtol=0.02)
+    phase_error = np.degrees(np.angle(measured.response[band] / expected[band]))
+    assert np.max(np.abs(phase_error)) < 1.5
