@@ -13,13 +13,18 @@ from typing import Any
 from groundctl.control.registry import CONTROLLERS
 from groundctl.control.types import ConfigError
 
+ONBOARD = "px4-position"
+"""``groundctl fly --controller px4-position``: the autopilot's own position controller
+(``groundctl.runtime.flight.ONBOARD``), flown from position + velocity setpoints."""
 
-def _controller_list(text: str) -> list[str]:
+
+def _controller_list(text: str, extra: tuple[str, ...] = ()) -> list[str]:
     names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in CONTROLLERS]
+    unknown = [n for n in names if n not in CONTROLLERS and n not in extra]
     if unknown:
+        known = ", ".join([*CONTROLLERS, *extra])
         raise argparse.ArgumentTypeError(
-            f"unknown controller(s) {', '.join(unknown)}; known: {', '.join(CONTROLLERS)}"
+            f"unknown controller(s) {', '.join(unknown)}; known: {known}"
         )
     return names
 
@@ -189,25 +194,37 @@ def format_flight_table(results: list[Any]) -> str:
     return "\n".join(lines)
 
 
-def _fly(args: argparse.Namespace) -> int:
+def _setup(args: argparse.Namespace) -> Any:
+    """Where and how to fly, from the shared options (fly, identify)."""
     from pathlib import Path
 
+    from groundctl.mission.vehicle_model import load_vehicle_model
+    from groundctl.runtime.session import FlightSetup
+
+    return FlightSetup(
+        sim=args.sim, connect_url=args.connect, mocap_url=args.mocap,
+        log_root=Path(args.log_dir), position_source=args.position_source, inner=args.inner,
+        vehicle_model=load_vehicle_model(args.model) if args.model else None,
+        force=getattr(args, "force", False),
+    )  # fmt: skip
+
+
+def _fly(args: argparse.Namespace) -> int:
     from groundctl.mission.schema import MissionError, load_mission
+    from groundctl.runtime.flight import FlightRefusedError
     from groundctl.runtime.session import fly_command
 
     try:
         mission = load_mission(args.mission)
+        setup = _setup(args)
     except MissionError as err:
         print(f"groundctl: {err}", file=sys.stderr)
         return 2
     controllers = args.controllers or ([args.controller] if args.controller else None)
     controllers = controllers or [mission.controller]
     try:
-        results = fly_command(
-            mission, args.sim, args.connect, args.mocap, Path(args.log_dir), controllers,
-            args.position_source,
-        )  # fmt: skip
-    except MissionError as err:  # found once the start position is known, before arming
+        results = fly_command(mission, setup, controllers)
+    except (MissionError, FlightRefusedError) as err:  # before arming
         print(f"groundctl: {err}", file=sys.stderr)
         return 2
     except (ConnectionError, RuntimeError, OSError) as err:
@@ -223,6 +240,99 @@ def _fly(args: argparse.Namespace) -> int:
         with open(args.json, "w", encoding="utf-8") as out:
             json.dump([r.metrics for r in results], out, indent=2)
     return 0 if results and all(r.completed for r in results) else 1
+
+
+def _identify(args: argparse.Namespace) -> int:
+    import math
+    from pathlib import Path
+
+    from groundctl.control.identification import design_excitation
+    from groundctl.mission.schema import MissionError
+    from groundctl.runtime.flight import FlightRefusedError
+    from groundctl.runtime.identify import (
+        EXCITATION_START,
+        identification_mission,
+        identify_from_log,
+        write_results,
+    )
+    from groundctl.runtime.session import fly_command
+
+    try:
+        excitation = design_excitation(EXCITATION_START, math.radians(args.tilt), args.thrust)
+        mission = identification_mission(excitation)
+        setup = _setup(args)
+        if setup.vehicle_model is not None:  # the loop is what is being measured
+            held = dataclasses.replace(setup.vehicle_model, attitude_loop=None)
+            setup = dataclasses.replace(setup, vehicle_model=held)
+    except (MissionError, ConfigError) as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 2
+    vehicle = f"sim-bridge ({args.vehicle}, {args.inner} inner loop)" if args.sim else args.connect
+    mission = dataclasses.replace(mission, vehicle=args.vehicle)
+    try:
+        (result,) = fly_command(mission, setup, [mission.controller], excitation=excitation)
+    except (MissionError, FlightRefusedError) as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 2
+    except (ConnectionError, RuntimeError, OSError) as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 1
+    if not result.completed:
+        print(f"groundctl identify: the hover did not complete ({result.reason}); "
+              f"log {result.folder}", file=sys.stderr)  # fmt: skip
+        return 1
+    out = Path(args.out)
+    found = identify_from_log(result.folder, excitation, out.stem)
+    write_results(found, result.folder, out, vehicle)
+    print(f"{out.stem}: {found.summary()}")
+    print(f"  vehicle file {out}; Bode plot {result.folder / 'identification.png'}")
+    print(f"  next: groundctl check MISSION --model {out}")
+    return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    from groundctl.control import stability
+    from groundctl.mission.schema import MissionError, load_mission
+    from groundctl.mission.vehicle_model import load_vehicle_model
+    from groundctl.mocap.source import VelocityFilter
+
+    try:
+        mission = load_mission(args.mission)
+        vehicle = load_vehicle_model(args.model)
+    except MissionError as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 2
+    if vehicle.attitude_loop is None:
+        print(f"groundctl: {args.model} has no [attitude_loop]: run groundctl identify",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    path = (stability.MeasurementPath(30.0, 0.01, differentiated=False)
+            if args.position_source == "telemetry" else stability.MeasurementPath())  # fmt: skip
+    print(f"{mission.name} on {vehicle.source}: {vehicle.attitude_loop.describe()}")
+    ok = True
+    for name in args.controllers or list(CONTROLLERS):
+        config = mission.config_for(name)
+        rate = mission.rate_hz or CONTROLLERS[name].rate_hz
+        model = vehicle.known_model()
+        try:
+            report = stability.check(name, config, model, vehicle.attitude_loop, rate, path,
+                                     VelocityFilter)  # fmt: skip
+        except ConfigError as err:
+            print(f"  {name}: cannot run at {rate:g} Hz: {err}")
+            ok = False
+            continue
+        print(f"  {report.describe()}")
+        if not report.ok:
+            ok = False
+            found = stability.suggest(name, config, model, vehicle.attitude_loop, rate, path,
+                                      VelocityFilter)  # fmt: skip
+            if found is None:
+                print("    no gain set of its bandwidth family meets the margins")
+            else:
+                overrides, better = found
+                gains = ", ".join(f"{k} = {v}" for k, v in overrides.items())
+                print(f"    suggested [gains.{name}] {gains}\n    → {better.describe()}")
+    return 0 if ok else 1
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -247,6 +357,7 @@ def _console(args: argparse.Namespace) -> int:
     from groundctl.console.app import ConsoleApp, ConsoleScript
     from groundctl.console.process import RuntimeProcess
     from groundctl.mission.schema import MissionError, load_mission
+    from groundctl.mission.vehicle_model import load_vehicle_model
 
     if args.sim and args.connect_given:
         print("groundctl console: --sim starts its own vehicle; drop --connect", file=sys.stderr)
@@ -260,9 +371,15 @@ def _console(args: argparse.Namespace) -> int:
         mission, args.controller, Path(args.screenshot) if args.screenshot else None,
         args.screenshot_at, args.quit_after_flight,
     )  # fmt: skip
+    try:
+        vehicle_model = load_vehicle_model(args.model) if args.model else None
+    except MissionError as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 2
     runtime = RuntimeProcess(
         args.connect, args.mocap, Path(args.log_dir), args.position_source,
-        sim_vehicle=args.vehicle if args.sim else None,
+        sim_vehicle=args.vehicle if args.sim else None, inner=args.inner,
+        vehicle_model=vehicle_model,
     )  # fmt: skip
     runtime.start()
     app = ConsoleApp(runtime, Path(args.missions), auto_connect=not args.no_connect,
@@ -293,6 +410,15 @@ def _vehicle_options(parser: argparse.ArgumentParser) -> None:
         help="close the loop on mocap (default) or the vehicle's LOCAL_POSITION_NED",
     )  # fmt: skip
     parser.add_argument("--log-dir", default="logs", help="where flight folders go (default: logs)")
+    parser.add_argument(
+        "--model", metavar="FILE",
+        help="vehicle file (groundctl identify): hover thrust and attitude loop, checked "
+        "against before arming (default: the mission's, else its simulated airframe)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--inner", choices=("cfo", "ieso", "px4"), default="cfo",
+        help="with --sim: sim-bridge's inner loop (px4: PX4's attitude P + rate PID)",
+    )  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -364,15 +490,52 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--sim", action="store_true", help="start sim-bridge in loopback and fly it")
     _vehicle_options(fly)
     fly.add_argument(
-        "--controller", choices=list(CONTROLLERS), default=None, metavar="NAME",
-        help=f"fly this controller instead of the mission's ({everyone})",
+        "--controller", choices=[*CONTROLLERS, ONBOARD], default=None, metavar="NAME",
+        help=f"fly this controller instead of the mission's ({everyone}; {ONBOARD}: "
+        "the autopilot's own position controller from position + velocity setpoints)",
     )  # fmt: skip
     fly.add_argument(
-        "--controllers", type=_controller_list, default=None,
+        "--controllers", type=lambda text: _controller_list(text, (ONBOARD,)), default=None,
         help="comma-separated controllers, one flight each",
     )  # fmt: skip
     fly.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
+    fly.add_argument(
+        "--force", action="store_true",
+        help="fly even when the stability check predicts too little margin",
+    )  # fmt: skip
     fly.set_defaults(run=_fly)
+
+    identify = commands.add_parser(
+        "identify",
+        help="hover with bounded excitations, fit the attitude loop and hover thrust, "
+        "write a vehicle file",
+    )
+    identify.add_argument("--sim", action="store_true", help="identify sim-bridge in loopback")
+    _vehicle_options(identify)
+    identify.add_argument("--vehicle", default="standard", help="sim-bridge preset (--sim)")
+    identify.add_argument(
+        "--out", default="vehicle.toml", metavar="FILE", help="vehicle file to write"
+    )
+    identify.add_argument(
+        "--tilt", type=_positive, default=4.0, metavar="DEG", help="peak tilt excitation (4)"
+    )
+    identify.add_argument(
+        "--thrust", type=_positive, default=0.04, metavar="X",
+        help="peak thrust excitation, normalised (0.04)",
+    )  # fmt: skip
+    identify.set_defaults(run=_identify)
+
+    check = commands.add_parser(
+        "check", help="every controller's stability margins on a vehicle file's attitude loop"
+    )
+    check.add_argument("mission", help="the mission whose gains to check")
+    check.add_argument("--model", required=True, metavar="FILE", help="vehicle file")
+    check.add_argument("--position-source", choices=("mocap", "telemetry"), default="mocap")
+    check.add_argument(
+        "--controllers", type=_controller_list, default=None,
+        help=f"comma-separated names (default: {everyone})",
+    )  # fmt: skip
+    check.set_defaults(run=_check)
 
     console = commands.add_parser(
         "console", help="the operator console (Textual); --sim flies sim-bridge in loopback"
@@ -422,7 +585,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``groundctl`` console script."""
     args = build_parser().parse_args(argv)
-    if args.command in ("fly", "console"):
+    if args.command in ("fly", "console", "identify"):
         args.connect_given = args.connect is not None
         args.connect = args.connect or DEFAULT_CONNECT
     try:

@@ -290,6 +290,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    sys.setswitchinterval(2e-4)  # the NatNet thread must get the GIL on time, as in sim-bridge
     sitl: Px4Sitl | None = None
     server: NatNetServer | None = None
     truth: GroundTruthMocap | None = None

@@ -25,6 +25,7 @@ from typing import Any
 from groundctl.console.runtime import ConsoleRuntime, FlightState, RuntimeView, mavsdk_log_to
 from groundctl.link.vehicle import TelemetrySnapshot
 from groundctl.mission.schema import Disturbance, Mission
+from groundctl.mission.vehicle_model import VehicleModel
 
 ASYNC_CALLS = {"params", "set_param"}
 """Runtime methods whose answer comes later (a concurrent future in the runtime)."""
@@ -105,11 +106,14 @@ class RuntimeProcess:
         sim_vehicle: str | None = None,
         timeout: float = 60.0,
         period: float = 0.2,
+        inner: str = "cfo",
+        vehicle_model: VehicleModel | None = None,
     ) -> None:
         self.sim_vehicle = sim_vehicle
         self.options: dict[str, Any] = dict(
             connect_url=connect_url, mocap_url=mocap_url, log_root=log_root,
             position_source=position_source, sim_vehicle=sim_vehicle, timeout=timeout,
+            inner=inner, vehicle_model=vehicle_model,
         )  # fmt: skip
         self.period = period
         self.origin = time.monotonic()

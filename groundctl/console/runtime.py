@@ -23,9 +23,16 @@ from groundctl.console.status import LoopStats
 from groundctl.control.rotations import euler_from_quat
 from groundctl.link.vehicle import TelemetrySnapshot
 from groundctl.mission.schema import Disturbance, Mission
+from groundctl.mission.vehicle_model import VehicleModel
 from groundctl.mocap.source import MocapStats
 from groundctl.runtime.flight import FlightControls, FlightOptions, FlightResult, TickRecord, fly
-from groundctl.runtime.session import VehicleSession, sim_bridge, vehicle_session
+from groundctl.runtime.session import (
+    FlightSetup,
+    VehicleSession,
+    known_vehicle,
+    sim_bridge,
+    vehicle_session,
+)
 
 PLOT_WINDOW = 20.0
 """s of flight kept for the plots."""
@@ -113,7 +120,11 @@ class ConsoleRuntime:
         position_source: str = "mocap",
         sim_vehicle: str | None = None,
         timeout: float = 60.0,
+        inner: str = "cfo",
+        vehicle_model: VehicleModel | None = None,
     ) -> None:
+        self.inner = inner
+        self.vehicle_model = vehicle_model
         self.connect_url = connect_url
         self.mocap_url = mocap_url
         self.log_root = log_root
@@ -182,7 +193,7 @@ class ConsoleRuntime:
                 self.say(f"starting sim-bridge ({self.sim_vehicle}) in loopback")
                 sim = contextlib.ExitStack()
                 self._sim_urls = sim.enter_context(
-                    sim_bridge(self.sim_vehicle, mocap=self.position_source == "mocap")
+                    sim_bridge(self.sim_vehicle, self.position_source == "mocap", self.inner)
                 )
                 self._sim = sim
             if self._sim is not None:
@@ -317,13 +328,12 @@ class ConsoleRuntime:
     async def _fly(
         self, session: VehicleSession, mission: Mission, controller: str, state: FlightState
     ) -> None:
-        from sim_bridge.dynamics.vehicle import load_vehicle
-
         self.controls = FlightControls()
-        model = load_vehicle(mission.vehicle).known_model()
+        model, vehicle_file = known_vehicle(mission, FlightSetup(vehicle_model=self.vehicle_model))
         options = FlightOptions(
-            controller, self.position_source, apply_disturbances=self.sim_vehicle is not None
-        )
+            controller, self.position_source, apply_disturbances=self.sim_vehicle is not None,
+            attitude_loop=vehicle_file.attitude_loop if vehicle_file is not None else None,
+        )  # fmt: skip
         link = session.link
 
         def event(text: str) -> None:

@@ -299,6 +299,18 @@ class VehicleLink:
         )
         self.on_event(f"global origin set: {lat_deg:.7f}, {lon_deg:.7f}, {alt_m:.1f} m")
 
+    def send_position_velocity(self, position: Vec, velocity: Vec, yaw: float) -> None:
+        """Position + velocity setpoint (NED m, m/s; yaw rad) for the autopilot's own
+        position controller; MAVSDK re-sends it at 20 Hz."""
+        from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
+
+        n, e, d = (float(v) for v in position)
+        vn, ve, vd = (float(v) for v in velocity)
+        yaw_deg = math.degrees(yaw)
+        self._setpoints.set_position_velocity_ned(
+            PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg)
+        )
+
     def send_attitude(self, roll: float, pitch: float, yaw: float, thrust: float) -> None:
         """Attitude (rad) + normalised thrust setpoint; MAVSDK re-sends it at 20 Hz."""
         from mavsdk.plugins.offboard import Attitude

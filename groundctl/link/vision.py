@@ -23,6 +23,8 @@ from groundctl.mocap.source import MocapSource
 @dataclass
 class ForwardStats:
     sent: int = 0
+    failed: int = 0
+    """Sends MAVSDK refused (e.g. NO_SYSTEM while the link is down): counted, retried."""
     skipped_stale: int = 0
     resets: int = 0
     latency: deque[float] | None = None
@@ -102,7 +104,13 @@ class VisionForwarder:
             Covariance(self._covariance()),
             self.reset_counter,
         )
-        self.mocap.set_vision_position_estimate(estimate)
+        from mavsdk.plugins.mocap import MocapError
+
+        try:
+            self.mocap.set_vision_position_estimate(estimate)
+        except MocapError:  # the link is down: the next sample tries again
+            self.stats.failed += 1
+            return False
         assert self.stats.latency is not None
         self.stats.latency.append(time.monotonic() - sample.received)
         self.stats.sent += 1

@@ -22,13 +22,15 @@ TICK_COLUMNS = [
     "fhat_x", "fhat_y", "fhat_z", "acc_cmd_x", "acc_cmd_y", "acc_cmd_z",
     "vref_x", "vref_y", "vref_z",
     "sp_roll", "sp_pitch", "sp_yaw", "sp_thrust", "tilt_limited", "thrust_limited",
-    "tick_late", "step_us", "guard_tripped",
+    "tick_late", "step_us", "guard_tripped", "vehicle_roll", "vehicle_pitch", "pose_latency",
 ]  # fmt: skip
 """Per tick: mission time (s), mocap sample age (s), rate (Hz) and validity, estimate
 (NED m, m/s; Euler rad), reference and its derivatives, error, controller internals
 (f̂, feedback acceleration, velocity reference), the sent setpoint (rad, normalised
-thrust) and its clamps, how late the tick ran (s), the controller's step cost (µs)
-and whether the guard tripped on this tick."""
+thrust) and its clamps, how late the tick ran (s), the controller's step cost (µs),
+whether the guard tripped on this tick, the autopilot's own roll and pitch (rad, NaN
+when none is fresh) and the pose's source latency (exposure → transmit, s, NaN when the
+protocol does not say)."""
 
 
 class FlightLog:

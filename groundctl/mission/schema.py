@@ -87,6 +87,8 @@ class Mission:
     description: str
     source: str
     vehicle: str
+    """The simulated airframe (sim-bridge preset or file), and by default what groundctl
+    is told of the vehicle."""
     controller: str
     controller_configs: dict[str, Any]
     """Config per controller that the file tunes (``[controller.gains]`` for its own,
@@ -99,6 +101,9 @@ class Mission:
     bench: dict[str, Any] = field(default_factory=dict)
     """The raw ``[scenario]`` and ``[paper]`` tables, for ``groundctl bench``."""
     text: str = ""
+    vehicle_model: str | None = None
+    """A vehicle file (``groundctl.mission.vehicle_model``): hover thrust and attitude
+    loop, identified; path resolved against the mission's folder."""
 
     def config_for(self, name: str) -> Any:
         """The config ``name`` flies this mission with: the file's, or the published."""
@@ -334,8 +339,13 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     meta = data.get("mission", {})
     reader.only("mission", meta, {"name", "description"})
     vehicle = data.get("vehicle", {})
-    reader.only("vehicle", vehicle, {"preset", "file"})
+    reader.only("vehicle", vehicle, {"preset", "file", "model"})
     vehicle_name = str(vehicle.get("file", vehicle.get("preset", "standard")))
+    vehicle_model = None
+    if "model" in vehicle:
+        if not isinstance(vehicle["model"], str):
+            raise reader.fail("must be a vehicle file's path", "model", "vehicle")
+        vehicle_model = str(Path(source).parent / vehicle["model"])
 
     ctrl = data.get("controller", {})
     reader.only("controller", ctrl, {"name", "rate_hz", "gains"})
@@ -432,6 +442,7 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
         description=str(meta.get("description", "")),
         source=source,
         vehicle=vehicle_name,
+        vehicle_model=vehicle_model,
         controller=name,
         controller_configs=configs,
         rate_hz=rate,

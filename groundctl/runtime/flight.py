@@ -22,20 +22,38 @@ from typing import Any
 
 import numpy as np
 
+from groundctl.control import stability
+from groundctl.control.attitude_loop import AttitudeLoopModel
 from groundctl.control.baselines.px4_pid import px4_in_air
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.rotations import euler_from_quat
-from groundctl.control.types import ConfigError, KnownModel, Reference, VehicleState
+from groundctl.control.types import (
+    AttitudeThrustSetpoint,
+    ConfigError,
+    KnownModel,
+    Reference,
+    Vec,
+    VehicleState,
+)
 from groundctl.link.vehicle import TELEMETRY_COLUMNS, TelemetrySnapshot, VehicleLink
 from groundctl.logs.metrics import flight_metrics
 from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
 from groundctl.mission.schema import Mission
-from groundctl.mocap.source import MocapSource, PoseSample
+from groundctl.mocap.source import MocapSource, PoseSample, VelocityFilter
 from groundctl.runtime.guard import guard_reason
+
+ONBOARD = "px4-position"
+"""Not a groundctl controller: the mission's reference streamed as position + velocity
+setpoints for the autopilot's own position controller (PX4's mc_pos_control, what a
+user would otherwise fly), scored like any flight."""
 
 MAX_CATCH_UP = 5
 """Missed ticks run back to back after a stall (the controllers' observers and
 differentiators assume a fixed step); beyond this the schedule is re-phased."""
+
+
+class FlightRefusedError(RuntimeError):
+    """The flight was refused before arming (the message says why and what would do)."""
 
 
 @dataclass
@@ -88,6 +106,14 @@ class FlightOptions:
     """Set the simulator's SIM_* parameters on the mission's schedule (``--sim``)."""
     disarm_timeout: float = 30.0
     """s to wait for the vehicle to land and disarm after the flight."""
+    excitation: Callable[[float], tuple[float, float, float]] | None = None
+    """Mission time → (roll rad, pitch rad, normalised thrust) added to every setpoint
+    sent (``groundctl identify``); bounded by whoever makes it."""
+    attitude_loop: AttitudeLoopModel | None = None
+    """The vehicle's identified attitude loop: the controller is checked against it
+    before arming (:mod:`groundctl.control.stability`)."""
+    force: bool = False
+    """Fly even if the stability check predicts too little margin."""
 
     def __post_init__(self) -> None:
         if self.position_source not in ("mocap", "telemetry"):
@@ -141,10 +167,11 @@ async def fly(
     opts = options or FlightOptions()
     controls = controls or FlightControls()
     name = opts.controller or mission.controller
-    config = mission.config_for(name)
-    rate = mission.rate_hz or controller_spec(name).rate_hz
+    onboard = name == ONBOARD
+    config = None if onboard else mission.config_for(name)
+    rate = mission.rate_hz or (100.0 if onboard else controller_spec(name).rate_hz)
     dt = 1.0 / rate
-    controller = make_controller(name, model, dt, config)
+    controller = None if onboard else make_controller(name, model, dt, config)
     guard = mission.guard
     rate_window = guard.telemetry_rate_window if opts.position_source == "telemetry" else None
 
@@ -174,6 +201,14 @@ async def fly(
 
     link.on_event = tell
     link.on_position = on_telemetry
+    if opts.attitude_loop is not None and not onboard:
+        try:
+            await asyncio.to_thread(_check_margins, name, config, model, rate, opts, source, tell)
+        except BaseException:
+            link.on_event, link.on_position = previous_event, previous_position
+            telemetry_csv.close()
+            log.close()
+            raise
     tell(
         f"mission {mission.source}, controller {name} at {rate:g} Hz "
         f"({'mission' if name in mission.controller_configs else 'published'} gains), "
@@ -191,9 +226,13 @@ async def fly(
         start = (float(sample.position[0]), float(sample.position[1]), 0.0)
         mission.check_reference(start)  # before arming
         trajectory = mission.trajectory(start)
-        controller.reset(VehicleState(sample.position, sample.velocity, sample.attitude),
-                         trajectory.at(0.0))  # fmt: skip
-        link.send_attitude(0.0, 0.0, float(euler_from_quat(sample.attitude)[2]), 0.0)
+        if controller is None:  # the autopilot holds where it is until the reference moves
+            first = trajectory.at(0.0)
+            link.send_position_velocity(first.position, first.velocity, first.yaw)
+        else:
+            controller.reset(VehicleState(sample.position, sample.velocity, sample.attitude),
+                             trajectory.at(0.0))  # fmt: skip
+            link.send_attitude(0.0, 0.0, float(euler_from_quat(sample.attitude)[2]), 0.0)
         armed = await link.arm()
         if not armed.ok:
             raise RuntimeError(f"the vehicle refused to arm: {armed.result} ({armed.detail})")
@@ -231,19 +270,36 @@ async def fly(
             reference: Reference = trajectory.at(t)
             if reason is not None:
                 if sample is not None:
-                    _log_tick(log, t, now, sample, stats.rate_hz, reference, None, late, 0.0, 1)
+                    _log_tick(log, t, now, sample, stats.rate_hz, reference, None, late, 0.0, 1,
+                              None, None)  # fmt: skip
                 break
             assert sample is not None
+            if controller is None:
+                link.send_position_velocity(reference.position, reference.velocity, reference.yaw)
+                _log_tick(log, t, now, sample, stats.rate_hz, reference, None, late, 0.0, 0,
+                          None, link.regulated_attitude(now))  # fmt: skip
+                if progress is not None:
+                    progress(TickRecord(t, trajectory.duration, sample, reference, stats.rate_hz,
+                                        None, late, dt))  # fmt: skip
+                deadline += dt
+                await asyncio.sleep(max(0.0, deadline - time.monotonic()))
+                continue
             if hasattr(controller, "in_air"):  # PX4-PID's hover-thrust estimator gate
                 controller.in_air = px4_in_air(t, sample.position)
-            state = VehicleState(sample.position, sample.velocity, sample.attitude,
-                                 link.regulated_attitude(now))  # fmt: skip
+            own = link.regulated_attitude(now)
+            state = VehicleState(sample.position, sample.velocity, sample.attitude, own)
             tick = time.perf_counter_ns()
             out = controller.step(dt, state, reference)
             step_us = (time.perf_counter_ns() - tick) / 1e3
             sp = out.setpoint
+            if opts.excitation is not None:
+                d_roll, d_pitch, d_thrust = opts.excitation(t)
+                thrust = min(max(sp.thrust + d_thrust, 0.0), 1.0)
+                sp = dataclasses.replace(
+                    sp, roll=sp.roll + d_roll, pitch=sp.pitch + d_pitch, thrust=thrust
+                )
             link.send_attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust)
-            _log_tick(log, t, now, sample, stats.rate_hz, reference, out, late, step_us, 0)
+            _log_tick(log, t, now, sample, stats.rate_hz, reference, out, late, step_us, 0, sp, own)
             if progress is not None:
                 progress(TickRecord(t, trajectory.duration, sample, reference, stats.rate_hz,
                                     out, late, dt))  # fmt: skip
@@ -317,13 +373,17 @@ def _log_tick(
     late: float,
     step_us: float,
     tripped: int,
+    sent: AttitudeThrustSetpoint | None,
+    own_attitude: Vec | None,
 ) -> None:
+    """One row of ticks.csv; ``sent`` is the setpoint that went out (the controller's,
+    plus any excitation)."""
     nan3 = [math.nan] * 3
-    if out is None:
+    if out is None or sent is None:
         internals = nan3 * 3
         setpoint = [math.nan] * 4 + [0, 0]
     else:
-        i, sp = out.internals, out.setpoint
+        i, sp = out.internals, sent
         internals = [
             *map(float, i.f_hat),
             *map(float, i.accel_command),
@@ -338,14 +398,61 @@ def _log_tick(
             int(sp.thrust_limited),
         ]
     roll, pitch, yaw = euler_from_quat(sample.attitude)
+    own_roll, own_pitch = (math.nan, math.nan)
+    if own_attitude is not None:
+        own_roll, own_pitch, _ = euler_from_quat(own_attitude)
+    latency = math.nan if sample.latency is None else sample.latency
     error = sample.position - reference.position
     log.tick(
         [t, now - sample.received, float(pose_rate), int(sample.valid),
          *map(float, sample.position), *map(float, sample.velocity), roll, pitch, yaw,
          *map(float, reference.position), *map(float, reference.velocity),
          *map(float, reference.acceleration), *map(float, error),
-         *internals, *setpoint, late, step_us, tripped]
+         *internals, *setpoint, late, step_us, tripped, own_roll, own_pitch, latency]
     )  # fmt: skip
+
+
+def measurement_path(position_source: str, source: MocapSource) -> stability.MeasurementPath:
+    """How the pose reaches the loop: mocap at its measured rate and reported latency
+    (5 ms if it says none), or the vehicle's own 30 Hz LOCAL_POSITION_NED with velocity."""
+    if position_source == "telemetry":
+        return stability.MeasurementPath(30.0, 0.01, differentiated=False)
+    sample = source.latest()
+    rate = source.stats().rate_hz or 120.0
+    latency = sample.latency if sample is not None and sample.latency is not None else 0.005
+    return stability.MeasurementPath(rate, latency)
+
+
+def _check_margins(
+    name: str,
+    config: Any,
+    model: KnownModel,
+    rate: float,
+    opts: FlightOptions,
+    source: MocapSource,
+    tell: Callable[[str], None],
+) -> None:
+    """The stability check before arming: refuse (unless forced) with the margins and a
+    gain set that meets them."""
+    loop = opts.attitude_loop
+    assert loop is not None
+    path = measurement_path(opts.position_source, source)
+    report = stability.check(name, config, model, loop, rate, path, VelocityFilter)
+    tell(f"stability check: {report.describe()}")
+    if report.ok:
+        return
+    found = stability.suggest(name, config, model, loop, rate, path, VelocityFilter)
+    if found is None:
+        advice = "no gain set of its bandwidth family meets them"
+    else:
+        overrides, better = found
+        gains = ", ".join(f"{k} = {v}" for k, v in overrides.items())
+        advice = f"these gains meet them ({better.describe()}): [gains.{name}] {gains}"
+    if opts.force:
+        tell(f"flying anyway (--force); {advice}")
+        return
+    raise FlightRefusedError(f"{report.describe()}. Refused before arming; {advice}. "
+                        "--force flies anyway.")  # fmt: skip
 
 
 async def _set_params(link: VehicleLink, params: tuple[tuple[str, float], ...]) -> None:

@@ -21,6 +21,7 @@ from groundctl.control.types import KnownModel
 from groundctl.link.vehicle import TelemetryPoseSource, VehicleLink
 from groundctl.link.vision import VisionForwarder
 from groundctl.mission.schema import Mission
+from groundctl.mission.vehicle_model import VehicleModel, load_vehicle_model
 from groundctl.mocap.open import open_source
 from groundctl.mocap.source import MocapSource
 from groundctl.runtime.flight import (
@@ -52,13 +53,14 @@ def free_udp_ports(count: int) -> list[int]:
 
 
 @contextlib.contextmanager
-def sim_bridge(vehicle: str, mocap: bool = True) -> Iterator[tuple[str, str]]:
-    """sim-bridge in loopback with this vehicle preset: yields (MAVSDK URL, mocap URL).
-    With ``mocap`` the vehicle fuses the NatNet pose groundctl forwards (EKF2_EV_CTRL 3)."""
+def sim_bridge(vehicle: str, mocap: bool = True, inner: str = "cfo") -> Iterator[tuple[str, str]]:
+    """sim-bridge in loopback with this vehicle and ``inner`` loop: yields (MAVSDK URL,
+    mocap URL). With ``mocap`` the vehicle fuses the NatNet pose groundctl forwards
+    (EKF2_EV_CTRL 3)."""
     api, command, data = free_udp_ports(3)
     args = [
         sys.executable, "-m", "sim_bridge.cli", "--quiet", "--vehicle", vehicle,
-        "--mavlink", f"udpout:127.0.0.1:{api}", "--gcs", "none",
+        "--inner", inner, "--mavlink", f"udpout:127.0.0.1:{api}", "--gcs", "none",
     ]  # fmt: skip
     if mocap:
         args += ["--mocap", f"natnet://127.0.0.1:{command}", "--mocap-data-port", str(data)]
@@ -113,9 +115,10 @@ async def _ready(link: VehicleLink, timeout: float, need_position: bool) -> None
         ) from None
 
 
-LAB_ORIGIN = (47.397742, 8.545594, 488.0)
+LAB_ORIGIN = (47.397742, 8.545594, 0.0)
 """Where a mocap lab's local frame is on the globe, for a vehicle on vision alone (PX4's
-default home)."""
+default home). Altitude 0: EKF2 moves its local z by any change of the origin's altitude
+(``Ekf::setAltOrigin``), which on vision heights would put the lab floor 488 m down."""
 
 
 async def _set_origin(link: VehicleLink, timeout: float) -> None:
@@ -159,9 +162,11 @@ async def vehicle_session(
             await link.stream_attitude()
             forwarder = None
             if mocap is not None:
+                # The origin before any vision: an EKF2 that has started on vision heights
+                # shifts its local frame by the origin's altitude when told it afterwards.
+                await _set_origin(link, timeout)
                 forwarder = VisionForwarder(system, mocap, rate_hz=50.0)
                 forwarder.start()
-                await _set_origin(link, timeout)
             try:
                 source: MocapSource
                 if mocap is None:
@@ -235,21 +240,52 @@ class ProgressLine:
         self.worst_late = 0.0
 
 
+@dataclass(frozen=True)
+class FlightSetup:
+    """Where and how to fly (``groundctl fly``, ``groundctl identify``)."""
+
+    sim: bool = False
+    """Start sim-bridge in loopback for each flight."""
+    connect_url: str = "udpin://127.0.0.1:14540"
+    mocap_url: str = "natnet://127.0.0.1"
+    log_root: Path = Path("logs")
+    position_source: str = "mocap"
+    inner: str = "cfo"
+    """sim-bridge's inner loop (``--sim``)."""
+    vehicle_model: VehicleModel | None = None
+    """What groundctl is told of the vehicle; default: the mission's vehicle file, or
+    its simulated airframe."""
+    force: bool = False
+
+
+def known_vehicle(mission: Mission, setup: FlightSetup) -> tuple[KnownModel, VehicleModel | None]:
+    """The outer loop's model and the vehicle file it came from (if any)."""
+    from sim_bridge.dynamics.vehicle import load_vehicle
+
+    chosen = setup.vehicle_model
+    if chosen is None and mission.vehicle_model is not None:
+        chosen = load_vehicle_model(mission.vehicle_model)
+    if chosen is not None:
+        return chosen.known_model(), chosen
+    return load_vehicle(mission.vehicle).known_model(), None
+
+
 def fly_command(
     mission: Mission,
-    sim: bool,
-    connect_url: str,
-    mocap_url: str,
-    log_root: Path,
+    setup: FlightSetup,
     controllers: list[str],
-    position_source: str = "mocap",
     out: TextIO = sys.stderr,
+    excitation: Callable[[float], tuple[float, float, float]] | None = None,
 ) -> list[FlightResult]:
     """Fly ``mission`` once per controller; Ctrl-C aborts the current flight (hold, then
     land) and skips the rest."""
-    from sim_bridge.dynamics.vehicle import load_vehicle
-
-    model = load_vehicle(mission.vehicle).known_model()
+    model, vehicle_file = known_vehicle(mission, setup)
+    loop_model = vehicle_file.attitude_loop if vehicle_file is not None else None
+    if vehicle_file is not None:
+        print(f"vehicle model {vehicle_file.source}: hover thrust "
+              f"{vehicle_file.hover_thrust:.3f}"
+              + (f"; attitude loop {loop_model.describe()}" if loop_model else ""),
+              file=out, flush=True)  # fmt: skip
     results = []
 
     async def one(name: str, link_url: str, pose_url: str) -> FlightResult:
@@ -263,9 +299,12 @@ def fly_command(
         loop.add_signal_handler(signal.SIGINT, on_interrupt)
         loop.add_signal_handler(signal.SIGTERM, on_interrupt)
         try:
-            options = FlightOptions(name, position_source, apply_disturbances=sim)
+            options = FlightOptions(
+                name, setup.position_source, apply_disturbances=setup.sim,
+                excitation=excitation, attitude_loop=loop_model, force=setup.force,
+            )  # fmt: skip
             return await run_flight(
-                mission, model, link_url, pose_url, log_root, options,
+                mission, model, link_url, pose_url, setup.log_root, options,
                 progress=ProgressLine(name, out), controls=controls, events=out,
             )  # fmt: skip
         finally:
@@ -274,11 +313,12 @@ def fly_command(
 
     for name in controllers:
         print(f"{mission.name}: flying {name}", file=out, flush=True)
-        if sim:
-            with sim_bridge(mission.vehicle, mocap=position_source == "mocap") as (link, pose):
+        if setup.sim:
+            mocap = setup.position_source == "mocap"
+            with sim_bridge(mission.vehicle, mocap, setup.inner) as (link, pose):
                 result = asyncio.run(one(name, link, pose))
         else:
-            result = asyncio.run(one(name, connect_url, mocap_url))
+            result = asyncio.run(one(name, setup.connect_url, setup.mocap_url))
         results.append(result)
         if result.reason == "operator abort":
             break

@@ -117,8 +117,13 @@ def test_shipped_circle_flies_in_the_lockstep_sim():
     assert abs(log.position[-1, 2]) < 0.05  # back at the ground (touching down is the runtime's)
 
 
+MISSIONS = Path(__file__).parents[2] / "missions"
+
+
 @pytest.mark.parametrize(
-    "path", sorted(Path(__file__).parents[2].glob("missions/**/*.toml")), ids=lambda p: p.name
+    "path",
+    sorted(p for p in MISSIONS.glob("**/*.toml") if "vehicles" not in p.parts),
+    ids=lambda p: p.name,
 )
 def test_every_shipped_mission_validates_and_has_a_finite_reference(path):
     mission = load_mission(path)
