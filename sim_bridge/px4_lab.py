@@ -236,9 +236,12 @@ class GroundTruthMocap:
         self.connection.close()
 
 
-def lab_parameters(extra: Mapping[str, float] | None = None) -> dict[str, float]:
-    """The vision-only EKF2 setup, PX4's log off, then ``extra`` on top."""
-    params: dict[str, float] = {p.name: p.value for p in VISION_LAB}
+def lab_parameters(
+    extra: Mapping[str, float] | None = None, vision: bool = True
+) -> dict[str, float]:
+    """The vision-only EKF2 setup (or, ``vision=False``, PX4's defaults: EKF2 on SIH's
+    simulated GPS, barometer and magnetometer), PX4's log off, then ``extra`` on top."""
+    params: dict[str, float] = {p.name: p.value for p in VISION_LAB} if vision else {}
     params.update(QUIET)
     params.update(extra or {})
     return params
@@ -272,6 +275,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="a PX4 parameter at start, on top of the lab's (repeatable)",
     )  # fmt: skip
     px4.add_argument("--px4-log", metavar="FILE", help="keep PX4's console output here")
+    px4.add_argument(
+        "--ekf", choices=("vision", "gps"), default="vision",
+        help="EKF2 on the vision groundctl forwards (a mocap lab, default) or on SIH's GPS, "
+        "baro and magnetometer (PX4's defaults: for --position-source telemetry)",
+    )  # fmt: skip
     links = parser.add_argument_group("mocap link")
     add_mocap_arguments(parser, links)
     parser.add_argument("--seed", type=int, default=0, help="mocap noise seed")
@@ -301,7 +309,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not isinstance(options, MocapOptions):
             raise ConfigError("px4-lab serves mocap: --mocap none makes no lab")
         sitl = Px4Sitl(
-            Path(args.rootfs), args.instance, lab_parameters(dict(args.param)),
+            Path(args.rootfs), args.instance,
+            lab_parameters(dict(args.param), vision=args.ekf == "vision"),
             log_path=Path(args.px4_log) if args.px4_log else None,
         )  # fmt: skip
         if not args.attach:

@@ -95,6 +95,8 @@ def airframe(
         rotor_inertia=vehicle.rotor_inertia,
         rotor_drag=vehicle.rotor_drag_coefficient,
         body_drag=np.array(vehicle.body_drag, dtype=np.float64),
+        linear_drag=vehicle.linear_drag,
+        angular_damping=vehicle.angular_damping,
         efficiency=eff,
         load_mass=0.0 if slung is None else slung.mass,
         load_length=1.0 if slung is None else slung.length,

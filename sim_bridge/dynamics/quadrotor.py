@@ -7,7 +7,8 @@ attach point and the body origin (what mocap tracks) are body-frame offsets from
 
 Per step, with the wind ``w`` held: thrust ``k_f η ω_i²`` along −z_b at each hub, the
 rotor H-force ``−k_rd ω_i v_⊥`` on each hub's air-relative velocity, quadratic body
-drag ``−|v_a| diag(c) v_a``, yaw moments ``∓k_m η ω_i²``, rotor gyroscopics, and the
+drag ``−|v_a| diag(c) v_a`` and linear drag ``−k_v v_a``, a linear angular damper
+``−k_w ω`` (PX4 SIH's KDV, KDW), yaw moments ``∓k_m η ω_i²``, rotor gyroscopics, and the
 cable tension of an inextensible massless cable (zero when slack, never pushing).
 RK4 integrates; after each step the cable constraint is projected (an inelastic jerk
 when it snaps taut) and ground contact is resolved (a landed state, no bounce).
@@ -53,6 +54,8 @@ class Airframe(NamedTuple):
     rotor_inertia: float
     rotor_drag: float
     body_drag: Vec
+    linear_drag: float
+    angular_damping: float
     efficiency: Vec
     load_mass: float
     load_length: float
@@ -130,9 +133,12 @@ def derivative(x: Vec, throttle: Vec, wind: Vec, af: Airframe, rot: Vec, out: Ve
         spin_sum += af.spin[i] * omega
         spin_rate_sum += af.spin[i] * rate
     speed = math.sqrt(ax * ax + ay * ay + az * az)
-    fx -= speed * af.body_drag[0] * ax
-    fy -= speed * af.body_drag[1] * ay
-    fz -= speed * af.body_drag[2] * az
+    fx -= (speed * af.body_drag[0] + af.linear_drag) * ax
+    fy -= (speed * af.body_drag[1] + af.linear_drag) * ay
+    fz -= (speed * af.body_drag[2] + af.linear_drag) * az
+    tx -= af.angular_damping * p
+    ty -= af.angular_damping * q
+    tz -= af.angular_damping * r
     # rotor gyroscopics: −ω × (0, 0, J_r Σ s_i ω_i) and the reaction to rotor acceleration
     h = af.rotor_inertia * spin_sum
     tx -= q * h

@@ -52,6 +52,10 @@ class Vehicle:
     """H-force ``−k ω v_⊥`` per rotor, N per (rad/s · m/s) (x500's rotorDragCoefficient)."""
     body_drag: tuple[float, float, float] = (0.03, 0.03, 0.06)
     """Quadratic parasitic drag ``−|v_a| diag(c) v_a`` in body axes, N/(m/s)²."""
+    linear_drag: float = 0.0
+    """Linear drag ``−k v_a`` on the air-relative velocity, N/(m/s) (PX4 SIH: SIH_KDV)."""
+    angular_damping: float = 0.0
+    """Linear angular damper ``−k ω``, N·m/(rad/s) (PX4 SIH: SIH_KDW)."""
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -66,7 +70,8 @@ class Vehicle:
             for v in values:
                 if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
                     raise ConfigError(f"vehicle {f.name} must be a finite number, got {v!r}")
-                allow_zero = f.name in ("rotor_drag_coefficient", "body_drag", "rotor_inertia")
+                allow_zero = f.name in ("rotor_drag_coefficient", "body_drag", "rotor_inertia",
+                                        "linear_drag", "angular_damping")  # fmt: skip
                 if v < 0.0 or (v == 0.0 and not allow_zero):
                     bound = ">= 0" if allow_zero else "> 0"
                     raise ConfigError(f"vehicle {f.name} must be {bound}, got {v!r}")
@@ -157,8 +162,34 @@ def _wind_tunnel() -> Vehicle:
     )
 
 
-PRESETS: dict[str, Vehicle] = {v.name: v for v in (_standard(), _wind_tunnel())}
-"""The paper's Table 1 airframes by name."""
+def _px4_sih() -> Vehicle:
+    # PX4 SITL's SIH quadrotor X (src/modules/simulation/simulator_sih, defaults): 1 kg,
+    # SIH_T_MAX 5 N and SIH_Q_MAX 0.1 N·m per rotor, moment arm SIH_L_ROLL = L_PITCH
+    # 0.2 m (a 0.283 m arm at 45°), SIH_T_TAU 0.05 s both ways, SIH_KDV 1 N/(m/s),
+    # SIH_KDW 0.025 N·m/(rad/s). SIH's thrust is linear in the command, as here; it has
+    # no rotor inertia, H-force or quadratic drag.
+    motor_thrust, omega_max = 5.0, 1000.0
+    k_f = motor_thrust / omega_max**2
+    return Vehicle(
+        name="px4-sih",
+        mass=1.0,
+        inertia=(0.025, 0.025, 0.030),
+        arm_length=0.2 * math.sqrt(2.0),
+        thrust_coefficient=k_f,
+        moment_coefficient=k_f * 0.1 / motor_thrust,
+        max_rotor_speed=omega_max,
+        motor_time_constant_up=0.05,
+        motor_time_constant_down=0.05,
+        rotor_inertia=0.0,
+        rotor_drag_coefficient=0.0,
+        body_drag=(0.0, 0.0, 0.0),
+        linear_drag=1.0,
+        angular_damping=0.025,
+    )
+
+
+PRESETS: dict[str, Vehicle] = {v.name: v for v in (_standard(), _wind_tunnel(), _px4_sih())}
+"""The paper's Table 1 airframes, and PX4 SITL's SIH quadrotor, by name."""
 
 
 def vehicle_from_mapping(data: dict[str, Any], source: str) -> Vehicle:

@@ -16,6 +16,7 @@ import numpy as np
 
 from groundctl.control.attitude import AttitudeMCPCC, AttitudeMCPCCConfig
 from groundctl.control.differentiators import hod3_update
+from groundctl.control.filters import lowpass2p_coefficients, lowpass2p_rest, lowpass2p_step
 from groundctl.control.jit import compiled
 from groundctl.control.laws import mcpcc_second_order
 from groundctl.control.observers import (
@@ -46,6 +47,7 @@ _cfo3_estimate, _cfo3_update = compiled(cfo3_estimate), compiled(cfo3_update)
 _ieso_estimate, _ieso_update = compiled(ieso_estimate), compiled(ieso_update)
 _law = compiled(mcpcc_second_order)
 _euler = compiled(euler_from_quat)
+_lowpass2p, _lowpass2p_rest = compiled(lowpass2p_step), compiled(lowpass2p_rest)
 _mix = compiled(mix)
 
 
@@ -64,8 +66,10 @@ class PX4AttitudeGains:
     """MC_RR_INT_LIM, MC_PR_INT_LIM, MC_YR_INT_LIM."""
     max_rate_deg: tuple[float, float, float] = (220.0, 220.0, 200.0)
     """MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX."""
-    d_cutoff_hz: float = 30.0
-    """IMU_DGYRO_CUTOFF: low-pass on the angular acceleration of the D term."""
+    gyro_cutoff_hz: float = 40.0
+    """IMU_GYRO_CUTOFF: PX4's second-order low-pass on the rates the loop sees."""
+    d_cutoff_hz: float = 20.0
+    """IMU_DGYRO_CUTOFF: the same filter on the angular acceleration of the D term."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -127,9 +131,9 @@ class InnerLoopConfig:
 # Layout of the gains vector and the state vector the kernel works on.
 G_K1, G_K2, G_H, G_OBS, G_B, G_POWER, G_TMAX = 0, 3, 6, 15, 24, 27, 31
 G_ATT_P, G_YAW_W, G_RATE_P, G_RATE_I, G_RATE_D, G_INT_LIM, G_MAX_RATE = 32, 35, 36, 39, 42, 45, 48
-G_D_CUTOFF, G_PX4_SCALE, G_KIND, G_COMPENSATE, GAINS_SIZE = 51, 52, 55, 56, 57
-S_ANGLES, S_HOD, S_OBS, S_INT, S_DACC, S_PREV_RATE, S_PREV_EULER_RATE = 0, 3, 12, 21, 24, 27, 30
-S_PREV_ACCEL, S_READY, STATE_SIZE = 33, 36, 40
+G_GYRO_LPF, G_D_LPF, G_PX4_SCALE, G_KIND, G_COMPENSATE, GAINS_SIZE = 51, 56, 61, 64, 65, 66
+S_ANGLES, S_HOD, S_OBS, S_INT, S_PREV_RATE, S_PREV_EULER_RATE = 0, 3, 12, 21, 24, 27
+S_PREV_ACCEL, S_READY, S_GYRO_LPF, S_D_LPF, STATE_SIZE = 30, 33, 34, 40, 46
 # One row of inner-loop internals per step.
 R_EULER, R_EULER_REF, R_TORQUE, R_F_HAT, R_F_TRUE, R_FLAGS, ROW_SIZE = 0, 3, 6, 9, 12, 15, 16
 
@@ -171,7 +175,8 @@ def inner_gains(config: InnerLoopConfig, vehicle: Vehicle) -> Vec:
     g[G_RATE_D : G_RATE_D + 3] = px4.rate_d
     g[G_INT_LIM : G_INT_LIM + 3] = px4.integral_limit
     g[G_MAX_RATE : G_MAX_RATE + 3] = np.radians(px4.max_rate_deg)
-    g[G_D_CUTOFF] = px4.d_cutoff_hz
+    g[G_GYRO_LPF : G_GYRO_LPF + 5] = lowpass2p_coefficients(config.rate_hz, px4.gyro_cutoff_hz)
+    g[G_D_LPF : G_D_LPF + 5] = lowpass2p_coefficients(config.rate_hz, px4.d_cutoff_hz)
     # PX4's normalised allocation for a quad X: ±1/√2 per motor for unit roll/pitch,
     # ±1 for unit yaw; in physical torque that is 4·a·T_m/√2 and 4·κ·T_m.
     tm = vehicle.motor_max_thrust
@@ -275,6 +280,8 @@ def inner_step(
             s[S_OBS + j] = measured[j] if g[G_KIND] == 0 else euler_rate[j]
             s[S_PREV_RATE + j] = x[10 + j]
             s[S_PREV_EULER_RATE + j] = euler_rate[j]
+            rest = _lowpass2p_rest(x[10 + j], g[G_GYRO_LPF + 3], g[G_GYRO_LPF + 4])
+            s[S_GYRO_LPF + 2 * j] = s[S_GYRO_LPF + 2 * j + 1] = rest
         s[S_READY] = 1.0
     else:
         for j in range(3):
@@ -312,15 +319,23 @@ def inner_step(
             row[R_F_HAT + j] = f_hat
     else:
         rate_sp = _px4_rate_setpoint(g, quat, q_d)
-        cutoff = g[G_D_CUTOFF]
-        smoothing = dt / (dt + 1.0 / (2.0 * math.pi * cutoff)) if cutoff > 0 else 1.0
         for j in range(3):
-            target = rate_sp[j] + rate_ff[j]
-            error = target - x[10 + j]
+            # PX4's VehicleAngularVelocity: the rates low-passed at IMU_GYRO_CUTOFF, the
+            # raw rates' derivative low-passed at IMU_DGYRO_CUTOFF for the D term
+            k, m = S_GYRO_LPF + 2 * j, S_D_LPF + 2 * j
+            rate, s[k], s[k + 1] = _lowpass2p(
+                x[10 + j], s[k], s[k + 1], g[G_GYRO_LPF], g[G_GYRO_LPF + 1],
+                g[G_GYRO_LPF + 2], g[G_GYRO_LPF + 3], g[G_GYRO_LPF + 4],
+            )  # fmt: skip
             raw = (x[10 + j] - s[S_PREV_RATE + j]) / dt
-            s[S_DACC + j] += smoothing * (raw - s[S_DACC + j])
             s[S_PREV_RATE + j] = x[10 + j]
-            u = g[G_RATE_P + j] * error + s[S_INT + j] - g[G_RATE_D + j] * s[S_DACC + j]
+            accel, s[m], s[m + 1] = _lowpass2p(
+                raw, s[m], s[m + 1], g[G_D_LPF], g[G_D_LPF + 1], g[G_D_LPF + 2],
+                g[G_D_LPF + 3], g[G_D_LPF + 4],
+            )  # fmt: skip
+            target = rate_sp[j] + rate_ff[j]
+            error = target - rate
+            u = g[G_RATE_P + j] * error + s[S_INT + j] - g[G_RATE_D + j] * accel
             u = min(max(u, -1.0), 1.0)
             saturated = abs(u) >= 1.0 and u * error > 0
             if not saturated and not landed:
