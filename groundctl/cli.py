@@ -176,8 +176,8 @@ def format_flight_table(results: list[Any]) -> str:
     """The metrics table ``groundctl fly`` prints: one row per flight."""
     nan = float("nan")
     lines = [
-        f"{'controller':<11} {'RMSE m':>7} {'MAE x,y,z m':>20} {'max |e| x,y,z m':>20} "
-        f"{'late p50/p99 ms':>15} {'mocap Hz':>8}  result"
+        f"{'controller':<12} {'observer':<9} {'RMSE m':>7} {'MAE x,y,z m':>20} "
+        f"{'max |e| x,y,z m':>20} {'late p50/p99 ms':>15} {'mocap Hz':>8}  result"
     ]
     for r in results:
         m = r.metrics
@@ -188,7 +188,8 @@ def format_flight_table(results: list[Any]) -> str:
         if r.completed and "success" in m:
             outcome += "" if m["success"] else " (missed the success criteria)"
         lines.append(
-            f"{m.get('controller', '?'):<11} {m.get('rmse_m', nan):7.4f} {mae:>20} {peak:>20} "
+            f"{m.get('controller', '?'):<12} {m.get('observer_input', '?'):<9} "
+            f"{m.get('rmse_m', nan):7.4f} {mae:>20} {peak:>20} "
             f"{late:>15} {m.get('mocap_rate_hz', nan):8.1f}  {outcome}"
         )
     return "\n".join(lines)
@@ -204,8 +205,8 @@ def _setup(args: argparse.Namespace) -> Any:
     return FlightSetup(
         sim=args.sim, connect_url=args.connect, mocap_url=args.mocap,
         log_root=Path(args.log_dir), position_source=args.position_source, inner=args.inner,
+        sim_vehicle=args.vehicle, force=getattr(args, "force", False),
         vehicle_model=load_vehicle_model(args.model) if args.model else None,
-        force=getattr(args, "force", False),
     )  # fmt: skip
 
 
@@ -268,7 +269,6 @@ def _identify(args: argparse.Namespace) -> int:
         print(f"groundctl: {err}", file=sys.stderr)
         return 2
     vehicle = f"sim-bridge ({args.vehicle}, {args.inner} inner loop)" if args.sim else args.connect
-    mission = dataclasses.replace(mission, vehicle=args.vehicle)
     try:
         (result,) = fly_command(mission, setup, [mission.controller], excitation=excitation)
     except (MissionError, FlightRefusedError) as err:
@@ -332,6 +332,38 @@ def _check(args: argparse.Namespace) -> int:
                 overrides, better = found
                 gains = ", ".join(f"{k} = {v}" for k, v in overrides.items())
                 print(f"    suggested [gains.{name}] {gains}\n    → {better.describe()}")
+    return 0 if ok else 1
+
+
+def _lab_params(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from groundctl.link.lab_params import VISION_LAB, qgc_parameter_file
+
+    for p in VISION_LAB:
+        value = f"{int(p.value)}" if p.integer else f"{p.value:g}"
+        print(f"  {p.name:<17} {value:>6}  {p.why}{' (reboot)' if p.reboot else ''}")
+    if args.write:
+        with open(args.write, "w", encoding="utf-8") as out:
+            out.write(qgc_parameter_file())
+        print(f"wrote {args.write} (QGroundControl: Parameters → Tools → Load from file)")
+    if not args.set:
+        return 0
+    from groundctl.link.vehicle import VehicleLink
+    from groundctl.runtime.session import connect
+
+    async def set_all() -> bool:
+        async with connect(args.connect, args.timeout) as system:
+            link = VehicleLink(system, lambda text: print(f"  {text}"))
+            results = [await link.set_param(p.name, p.value, p.integer) for p in VISION_LAB]
+        return all(r.ok for r in results)
+
+    try:
+        ok = asyncio.run(set_all())
+    except ConnectionError as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 1
+    print("set; reboot the vehicle so that EKF2 starts on vision" if ok else "some were refused")
     return 0 if ok else 1
 
 
@@ -490,6 +522,10 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--sim", action="store_true", help="start sim-bridge in loopback and fly it")
     _vehicle_options(fly)
     fly.add_argument(
+        "--vehicle", default=None, metavar="NAME|FILE",
+        help="with --sim: sim-bridge's airframe instead of the mission's (e.g. px4-sih)",
+    )  # fmt: skip
+    fly.add_argument(
         "--controller", choices=[*CONTROLLERS, ONBOARD], default=None, metavar="NAME",
         help=f"fly this controller instead of the mission's ({everyone}; {ONBOARD}: "
         "the autopilot's own position controller from position + velocity setpoints)",
@@ -569,6 +605,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--headless", action="store_true", help="draw nothing (scripted runs without a terminal)"
     )
     console.set_defaults(run=_console)
+
+    lab = commands.add_parser(
+        "lab-params", help="PX4's EKF2 settings for a mocap lab (vision only): show, write, set"
+    )
+    lab.add_argument("--write", metavar="FILE", help="as a QGroundControl .params file")
+    lab.add_argument("--set", action="store_true", help="set them on the vehicle at --connect")
+    lab.add_argument("--connect", default=DEFAULT_CONNECT, metavar="URL")
+    lab.add_argument("--timeout", type=_positive, default=30.0, help="s to find the vehicle")
+    lab.set_defaults(run=_lab_params)
 
     demo = commands.add_parser("demo", help="fly every controller on the design model")
     demo.add_argument(

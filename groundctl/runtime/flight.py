@@ -47,6 +47,10 @@ ONBOARD = "px4-position"
 setpoints for the autopilot's own position controller (PX4's mc_pos_control, what a
 user would otherwise fly), scored like any flight."""
 
+ARM_RETRY = 5.0
+"""s to go on asking when the vehicle denies arming (every denial is logged with PX4's
+reason): a health check that fails for a moment as EKF2 takes up the vision stream."""
+
 MAX_CATCH_UP = 5
 """Missed ticks run back to back after a stall (the controllers' observers and
 differentiators assume a fixed step); beyond this the schedule is re-phased."""
@@ -234,6 +238,10 @@ async def fly(
                              trajectory.at(0.0))  # fmt: skip
             link.send_attitude(0.0, 0.0, float(euler_from_quat(sample.attitude)[2]), 0.0)
         armed = await link.arm()
+        retry_until = time.monotonic() + ARM_RETRY
+        while armed.result == "COMMAND_DENIED" and time.monotonic() < retry_until:
+            await asyncio.sleep(0.5)  # a health check settling: PX4 says which in STATUSTEXT
+            armed = await link.arm()
         if not armed.ok:
             raise RuntimeError(f"the vehicle refused to arm: {armed.result} ({armed.detail})")
         started = await link.start_offboard()
@@ -340,6 +348,7 @@ async def fly(
         else:
             tell("landed and disarmed")
         metrics = _metrics(log, name, mission, rate, reason, window, source)
+        metrics["observer_input"] = getattr(config, "observer_input", "none")
         log.write_json("metrics.json", metrics)
         try:
             from groundctl.logs.plots import plot_flight

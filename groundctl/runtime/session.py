@@ -97,14 +97,24 @@ async def connect(url: str, timeout: float) -> AsyncIterator[Any]:
         yield system
 
 
+READY_HOLD = 1.0
+"""s PX4's armable + local position health must hold before READY: an EKF2 starting on a
+new vision stream reports both, then a health failure, for a moment."""
+
+
 async def _ready(link: VehicleLink, timeout: float, need_position: bool) -> None:
-    """Wait for PX4's armable + local position health, as QGC's READY."""
+    """Wait for PX4's armable + local position health, held for READY_HOLD s (QGC's READY)."""
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     async def wait() -> None:
+        since = None
         async for health in TelemetryAsync(link.system).subscribe_health():
             if health.is_armable and (health.is_local_position_ok or not need_position):
-                return
+                since = time.monotonic() if since is None else since
+                if time.monotonic() - since >= READY_HOLD:
+                    return
+            else:
+                since = None
 
     try:
         await asyncio.wait_for(wait(), timeout)
@@ -252,6 +262,8 @@ class FlightSetup:
     position_source: str = "mocap"
     inner: str = "cfo"
     """sim-bridge's inner loop (``--sim``)."""
+    sim_vehicle: str | None = None
+    """sim-bridge's airframe (``--sim``), instead of the mission's."""
     vehicle_model: VehicleModel | None = None
     """What groundctl is told of the vehicle; default: the mission's vehicle file, or
     its simulated airframe."""
@@ -267,7 +279,7 @@ def known_vehicle(mission: Mission, setup: FlightSetup) -> tuple[KnownModel, Veh
         chosen = load_vehicle_model(mission.vehicle_model)
     if chosen is not None:
         return chosen.known_model(), chosen
-    return load_vehicle(mission.vehicle).known_model(), None
+    return load_vehicle(setup.sim_vehicle or mission.vehicle).known_model(), None
 
 
 def fly_command(
@@ -315,7 +327,8 @@ def fly_command(
         print(f"{mission.name}: flying {name}", file=out, flush=True)
         if setup.sim:
             mocap = setup.position_source == "mocap"
-            with sim_bridge(mission.vehicle, mocap, setup.inner) as (link, pose):
+            airframe = setup.sim_vehicle or mission.vehicle
+            with sim_bridge(airframe, mocap, setup.inner) as (link, pose):
                 result = asyncio.run(one(name, link, pose))
         else:
             result = asyncio.run(one(name, setup.connect_url, setup.mocap_url))

@@ -2,10 +2,14 @@
 the circle with every controller, the guard (mocap loss, geofence) and SIGKILL.
 
 Bounds come from measurements, not hopes. The circle's RMSE bound for CFO-MCPCC is
-0.03 m: the lockstep sim flies it to 3 mm with the same gains and loopback runs
-measured 5–11 mm; the margin covers this kind of VM, where every process stalls for
-up to ~220 ms now and then. PX4-PID measured 38 mm on the same runs, so the bound
-tells the two apart.
+0.03 m: loopback runs over the CFO inner loop measure 3–4 mm with the circle's gains; the
+margin covers this kind of VM, where every process stalls for up to ~220 ms now and then.
+PX4-PID measured 38 mm on the same runs, so the bound tells the two apart.
+
+The other controllers fly over sim-bridge's PX4 loop on PX4 SIH's airframe, the one that
+reproduces PX4 SITL's attitude response (docs/px4-attitude-bode.png), and cfo-mcpcc flies
+the circle over both loops: a controller that would oscillate on PX4 fails here. Those
+flights name the identified vehicle file, so the stability check runs before arming.
 """
 
 from __future__ import annotations
@@ -23,10 +27,16 @@ import numpy as np
 import pytest
 
 from groundctl.logs.writer import read_ticks
+from groundctl.mission.schema import load_mission
 from tests.e2e.conftest import Bridge, free_udp_port, recv
 
 CIRCLE = Path(__file__).parents[2] / "missions" / "circle.toml"
+PX4_LOOP = ["--inner", "px4", "--vehicle", "px4-sih", "--model",
+            str(CIRCLE.parent / "vehicles" / "sim-bridge-px4-sih.toml")]  # fmt: skip
+"""sim-bridge's PX4 loop on the SIH airframe, with its identified vehicle file."""
 CFO_RMSE_BOUND = 0.03
+CFO_PX4_LOOP_RMSE_BOUND = 0.04
+"""Over the PX4 loop cfo-mcpcc measured 24 mm in loopback (26 mm on PX4 SITL itself)."""
 ARTEFACTS = [
     "ticks.csv", "telemetry.csv", "events.log", "mission.toml", "config.json",
     "metrics.json", "trajectory.png", "error.png", "f_hat.png",
@@ -142,17 +152,51 @@ def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
     assert offboard.any() and np.median(-telemetry["down"][offboard]) > 0.8
     assert telemetry["armed"][-1] == 0
     config = json.loads((folder / "config.json").read_text())
-    assert config["gains"]["k_v"] == [2.0, 2.0, 2.0] and config["gains_from"] == "mission"
+    flown = load_mission(CIRCLE).config_for("cfo-mcpcc")
+    assert config["gains"]["k_v"] == list(flown.k_v) and config["gains_from"] == "mission"
+    assert metrics["observer_input"] == "realised"
+
+
+def test_circle_with_cfo_mcpcc_over_the_px4_loop(tmp_path: Path) -> None:
+    code, out, err = finish(
+        groundctl(str(CIRCLE), "--sim", *PX4_LOOP, "--log-dir", str(tmp_path), cwd=tmp_path)
+    )
+    assert code == 0, f"{out}\n{err[-3000:]}"
+    (folder,) = flight_folders(tmp_path)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["completed"] and metrics["rmse_m"] < CFO_PX4_LOOP_RMSE_BOUND
+    events = (folder / "events.log").read_text()
+    assert "stability check: cfo-mcpcc meets the margins" in events
+
+
+def test_the_paper_literal_observer_input_is_refused_on_the_px4_loop(tmp_path: Path) -> None:
+    """Table 2's gains with the commanded observer input: unstable on a PX4-like attitude
+    loop, refused before arming with the margins and a gain set that meets them."""
+    literal = tmp_path / "literal.toml"
+    text = re.sub(r"\[controller\.gains\][^\[]*",
+                  '[controller.gains]\nwhy = "Table 2"\nobserver_input = "commanded"\n\n',
+                  CIRCLE.read_text(), count=1)  # fmt: skip
+    literal.write_text(text)
+    code, out, err = finish(
+        groundctl(str(literal), "--sim", *PX4_LOOP, "--log-dir", str(tmp_path), cwd=tmp_path)
+    )
+    assert code == 2, f"{out}\n{err[-3000:]}"
+    assert "Refused before arming" in err and "UNSTABLE" in err
+    assert "these gains meet them" in err and "--force" in err
+    assert "arm:" not in err
 
 
 @pytest.mark.parametrize("controller", ["ieso-mcpcc", "ladrc", "nladrc", "nlmpc", "px4-pid"])
-def test_circle_with_every_other_controller_completes(tmp_path: Path, controller: str) -> None:
+def test_circle_with_every_other_controller_over_the_px4_loop(
+    tmp_path: Path, controller: str
+) -> None:
     one_lap = tmp_path / "circle.toml"  # one lap of circle.toml: the same gains and guard
     one_lap.write_text(CIRCLE.read_text().replace("laps = 2", "laps = 1"))
     code, out, err = finish(
         groundctl(
             str(one_lap),
             "--sim",
+            *PX4_LOOP,
             "--controller",
             controller,
             "--log-dir",
