@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test lint format bench demo screenshot clean
+.PHONY: install test lint format bench demo screenshot interop clean
 
 install: $(STAMP)
 
@@ -33,6 +33,14 @@ test: lint
 bench: install
 	$(BIN)/groundctl bench all --gains published,mission,tuned --sweeps --step-cost --realtime \
 	    --plots docs/results --json docs/results/bench.json --markdown docs/results.md
+
+# Flights on real PX4 firmware (PX4 SITL with SIH, in a mocap lab): build it as
+# ../shared/px4-sitl/README.md says and set PX4_SITL_ROOTFS. INTEROP_FLIGHTS=1 for a quick
+# pass (about 20 min); the default 5 flights per configuration take about 75 min. Prints one
+# table of every flight and writes docs/interop.md and docs/px4-attitude-bode.png.
+interop: install
+	@test -n "$(PX4_SITL_ROOTFS)" || { echo "make interop flies real PX4 SITL: build it (../shared/px4-sitl/README.md) and set PX4_SITL_ROOTFS to its rootfs folder" >&2; exit 2; }
+	GROUNDCTL_INTEROP=1 $(BIN)/python -m pytest tests/interop -p no:cacheprovider -v
 
 # The operator console on sim-bridge in loopback: s flies the circle under wind.
 demo: install

@@ -1,0 +1,178 @@
+"""groundctl on real PX4 SITL (SIH), mocap lab: what issue 14 requires, measured.
+
+Each configuration is flown ``INTEROP_FLIGHTS`` times (5 by default) on the circle
+(``missions/circle.toml``: 1 m, 0.5 m/s, two laps) with the identified vehicle file
+``missions/vehicles/px4-sih.toml``, unless the test says otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groundctl.control.registry import CONTROLLERS
+from groundctl.mission.vehicle_model import load_vehicle_model
+from tests.interop.conftest import FLIGHTS, RESULTS, ROOT, Lab, fly
+
+pytestmark = pytest.mark.timeout(3600)
+ONBOARD = "px4-position"
+
+
+def flights(lab: Lab, folder: Path, controller: str, configuration: str, **kw: object) -> list:
+    return [fly(lab, folder, controller, configuration, **kw) for _ in range(FLIGHTS)]
+
+
+@pytest.mark.parametrize("controller", [*CONTROLLERS, ONBOARD])
+def test_the_circle_completes_with_every_controller(lab, tmp_path, controller):
+    done = flights(lab, tmp_path, controller, "circle")
+    lost = [f.reason for f in done if not f.completed]
+    assert not lost, f"{controller} lost control: {lost}"
+    if controller == "cfo-mcpcc":
+        assert max(f.rmse for f in done) <= 0.03
+
+
+def test_cfo_mcpcc_beats_px4s_own_position_controller_by_four():
+    """≤ 0.25 × PX4's mc_pos_control flying the same circle from position + velocity
+    setpoints (both measured above, in this run)."""
+    by = {c: [f.rmse for f in RESULTS if f.configuration == "circle" and f.controller == c
+              and f.completed] for c in ("cfo-mcpcc", ONBOARD)}  # fmt: skip
+    assert by["cfo-mcpcc"] and by[ONBOARD], "run with the circle flights above"
+    assert statistics.mean(by["cfo-mcpcc"]) <= 0.25 * statistics.mean(by[ONBOARD])
+
+
+def test_cfo_mcpcc_keeps_control_when_the_mass_steps_up_mid_circle(lab, tmp_path):
+    """SIH_MASS 1.0 → 1.3 kg at 14 s of mission time, through PX4's parameter: a payload
+    on the real autopilot (the vehicle file still says 1.0 kg's hover thrust)."""
+    done = []
+    for _ in range(FLIGHTS):
+        lab.px4("param", "set", "SIH_MASS", "1.0")
+        stepped = []
+
+        def step_mass(line: str, stepped: list = stepped) -> None:
+            found = re.search(r"\bt\s+([\d.]+)/", line)
+            if found and float(found.group(1)) >= 14.0 and not stepped:
+                stepped.append(lab.px4("param", "set", "SIH_MASS", "1.3"))
+
+        done.append(fly(lab, tmp_path, "cfo-mcpcc", "circle, mass step",
+                        "SIH_MASS 1.0 → 1.3 kg at 14 s", on_line=step_mass))  # fmt: skip
+        assert stepped, "the mass step was not applied"
+    lost = [f.reason for f in done if not f.completed]
+    assert not lost, f"lost control: {lost}"
+    assert max(f.rmse for f in done) <= 0.05
+
+
+@pytest.mark.parametrize("controller", list(CONTROLLERS))
+def test_every_controller_flies_on_px4s_own_position(gps_lab, tmp_path, controller):
+    """``--position-source telemetry``: PX4's LOCAL_POSITION_NED from its GPS-based EKF2,
+    no mocap in the loop."""
+    done = flights(gps_lab, tmp_path, controller, "circle, telemetry", pose_source="telemetry")
+    lost = [f.reason for f in done if not f.completed]
+    assert not lost, f"{controller} lost control: {lost}"
+    if controller == "cfo-mcpcc":
+        assert max(f.rmse for f in done) <= 0.10
+
+
+def test_the_default_vehicle_model_flies_the_1_kg_vehicle(lab, tmp_path):
+    """No vehicle file: groundctl believes the mission's 2.125 kg standard airframe."""
+    done = flights(lab, tmp_path, "cfo-mcpcc", "circle, default model", model=None)
+    lost = [f.reason for f in done if not f.completed]
+    assert not lost, f"lost control: {lost}"
+
+
+def test_the_paper_literal_observer_input_is_refused_before_arming(lab, tmp_path):
+    """Table 2's gains with the commanded observer input: the check predicts instability
+    on PX4's attitude loop and refuses before arming, with a gain set that would do."""
+    mission = tmp_path / "literal.toml"
+    text = (ROOT / "missions" / "circle.toml").read_text()
+    text = re.sub(r"\[controller\.gains\][^\[]*", "[controller.gains]\nwhy = \"Table 2\"\n"
+                  "observer_input = \"commanded\"\n\n", text, count=1)  # fmt: skip
+    mission.write_text(text)
+    refused = fly(lab, tmp_path, "cfo-mcpcc", "refused", mission=mission)
+    assert refused.returncode == 2
+    assert "Refused before arming" in refused.output and "UNSTABLE" in refused.output
+    assert "these gains meet them" in refused.output
+    assert "arm:" not in refused.output  # no arming command was sent
+    RESULTS.remove(refused)
+
+
+def identify(lab: Lab | None, folder: Path, name: str) -> dict:
+    """groundctl identify on the lab (or on sim-bridge's PX4 loop with ``lab=None``)."""
+    out = folder / f"{name}.toml"
+    target = (["--sim", "--vehicle", "px4-sih", "--inner", "px4"] if lab is None
+              else ["--connect", lab.connect, "--mocap", lab.mocap])  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "groundctl.cli", "identify", *target, "--out", str(out),
+         "--log-dir", str(folder / "logs")], cwd=ROOT, capture_output=True, text=True,
+        timeout=400, check=False,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    flight = Path(re.search(r"Bode plot (\S+)/identification.png", result.stdout).group(1))
+    return json.loads((flight / "identification.json").read_text()) | {"file": str(out)}
+
+
+IDENTIFICATIONS = 3
+BAND = (0.3, 3.0)
+
+
+def pooled(runs: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """Lines of roll and pitch (one symmetric vehicle) averaged over the runs."""
+    freq = np.concatenate([runs[0]["roll_frequency_hz"], runs[0]["pitch_frequency_hz"]])
+    response = np.mean([np.concatenate([
+        np.array(r[f"{a}_gain"]) * np.exp(1j * np.radians(r[f"{a}_phase_deg"]))
+        for a in ("roll", "pitch")]) for r in runs], axis=0)  # fmt: skip
+    order = np.argsort(freq)
+    return freq[order], response[order]
+
+
+def test_sim_bridges_px4_loop_reproduces_px4s_measured_attitude_response(lab, tmp_path):
+    """Three identifications each of PX4 SITL and of sim-bridge's PX4 loop on the SIH
+    airframe: the fitted responses agree within 15 % in gain and 10° in phase from
+    0.3 to 3 Hz; PX4's lag at 0.85 Hz is the issue's ~0.24 s. Writes the Bode plot."""
+    from groundctl.runtime.identify import plot_bode
+
+    px4 = [identify(lab, tmp_path, f"px4-{i}") for i in range(IDENTIFICATIONS)]
+    sim = [identify(None, tmp_path, f"sim-{i}") for i in range(IDENTIFICATIONS)]
+    fits = {side: [load_vehicle_model(r["file"]).attitude_loop for r in runs]
+            for side, runs in (("px4", px4), ("sim", sim))}  # fmt: skip
+    dense = np.geomspace(*BAND, 60) * 2 * math.pi
+    curves = {side: np.mean([m.tilt_response(dense) for m in models], axis=0)
+              for side, models in fits.items()}  # fmt: skip
+    gain = np.abs(curves["sim"]) / np.abs(curves["px4"]) - 1
+    phase = np.degrees(np.angle(curves["sim"] / curves["px4"]))
+    lag = statistics.mean(m.equivalent_lag(0.85) for m in fits["px4"])
+    measured = {"PX4 SITL (mean of 3)": pooled(px4), "sim-bridge px4 loop (mean of 3)": pooled(sim)}
+    plot_bode(ROOT / "docs" / "px4-attitude-bode.png", measured,
+              {"PX4 SITL fit": fits["px4"][0], "sim-bridge fit": fits["sim"][0]},
+              "attitude loop: PX4 SITL (SIH) vs sim-bridge's px4 inner loop")  # fmt: skip
+    summary = {"px4_lag_0.85Hz_s": lag, "worst_gain": float(np.max(np.abs(gain))),
+               "worst_phase_deg": float(np.max(np.abs(phase))),
+               "px4": [m.describe() for m in fits["px4"]],
+               "sim": [m.describe() for m in fits["sim"]]}  # fmt: skip
+    (ROOT / "docs" / "px4-attitude-bode.json").write_text(json.dumps(summary, indent=2))
+    assert 0.20 <= lag <= 0.27
+    assert np.max(np.abs(gain)) <= 0.15
+    assert np.max(np.abs(phase)) <= 10.0
+
+
+def test_lab_params_sets_a_px4_up_for_a_mocap_lab(gps_lab):
+    """``groundctl lab-params --set`` on a PX4 still on its GPS defaults: every value of
+    the table reads back from PX4 itself."""
+    from groundctl.link.lab_params import VISION_LAB
+
+    result = subprocess.run(
+        [sys.executable, "-m", "groundctl.cli", "lab-params", "--set", "--connect",
+         gps_lab.connect], cwd=ROOT, capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    for p in VISION_LAB:
+        shown = gps_lab.px4("param", "show", p.name)
+        value = float(re.search(rf"{p.name} \[\d+,\d+\] : ([-\d.]+)", shown).group(1))
+        assert value == pytest.approx(p.value), shown
