@@ -313,10 +313,10 @@ def _check(args: argparse.Namespace) -> int:
     for name in args.controllers or list(CONTROLLERS):
         config = mission.config_for(name)
         rate = mission.rate_hz or CONTROLLERS[name].rate_hz
-        model = vehicle.known_model()
+        plant = stability.Plant(vehicle.known_model(), vehicle.attitude_loop, rate, path,
+                                VelocityFilter)  # fmt: skip
         try:
-            report = stability.check(name, config, model, vehicle.attitude_loop, rate, path,
-                                     VelocityFilter)  # fmt: skip
+            report = stability.check(name, config, plant)
         except ConfigError as err:
             print(f"  {name}: cannot run at {rate:g} Hz: {err}")
             ok = False
@@ -324,13 +324,12 @@ def _check(args: argparse.Namespace) -> int:
         print(f"  {report.describe()}")
         if not report.ok:
             ok = False
-            found = stability.suggest(name, config, model, vehicle.attitude_loop, rate, path,
-                                      VelocityFilter)  # fmt: skip
+            found = stability.suggest(name, config, plant)
             if found is None:
                 print("    no gain set of its bandwidth family meets the margins")
             else:
                 overrides, better = found
-                gains = ", ".join(f"{k} = {v}" for k, v in overrides.items())
+                gains = stability.describe_gains(overrides)
                 print(f"    suggested [gains.{name}] {gains}\n    → {better.describe()}")
     return 0 if ok else 1
 

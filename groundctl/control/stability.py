@@ -71,6 +71,18 @@ class MeasurementPath:
 
 
 @dataclass(frozen=True)
+class Plant:
+    """What a controller is checked against: the vehicle as groundctl models it, its
+    attitude loop, the outer loop's rate and how the motion reaches the loop."""
+
+    model: KnownModel
+    loop: AttitudeLoopModel
+    rate_hz: float
+    path: MeasurementPath
+    velocity_filter: Callable[[], VelocityEstimator] | None
+
+
+@dataclass(frozen=True)
 class LoopResponse:
     """``L(jω)`` of one axis at the probe's line frequencies."""
 
@@ -103,10 +115,12 @@ class AxisMargins:
             return f"{self.axis}: UNSTABLE"
         gm = "∞" if math.isinf(self.gain_margin_db) else f"{self.gain_margin_db:.1f} dB"
         at = "" if math.isnan(self.gain_margin_hz) else f" at {self.gain_margin_hz:.2f} Hz"
-        return (
-            f"{self.axis}: phase margin {self.phase_margin_deg:.0f}° at "
-            f"{self.crossover_hz:.2f} Hz, gain margin {gm}{at}"
+        pm = (
+            "no gain crossover in the band probed"
+            if math.isinf(self.phase_margin_deg)
+            else f"phase margin {self.phase_margin_deg:.0f}° at {self.crossover_hz:.2f} Hz"
         )
+        return f"{self.axis}: {pm}, gain margin {gm}{at}"
 
 
 @dataclass(frozen=True)
@@ -221,6 +235,17 @@ def loop_response(
     return LoopResponse(axis, freq, response)
 
 
+def describe_gains(overrides: dict[str, Any]) -> str:
+    """``k_p = [1.2, 1.2, 2], k_v = …``: a suggestion as a mission's gains table reads."""
+
+    def number(value: Any) -> str:
+        if isinstance(value, list | tuple):
+            return "[" + ", ".join(number(v) for v in value) + "]"
+        return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+    return ", ".join(f"{key} = {number(value)}" for key, value in overrides.items())
+
+
 def _line_phasors(t: Vec, x: Vec, omega: Vec) -> Complex:
     """Each line's phasor ``X`` (``x ∋ Im(X e^{jωt})``), fitted by least squares together
     with a quadratic drift: a controller whose observer is in the loop holds integrators
@@ -272,62 +297,48 @@ def margins(response: LoopResponse, points: int = 4000) -> AxisMargins:
     return AxisMargins(response.axis, bool(stable), pm, wc, gm, wg)
 
 
-def check(
-    name: str,
-    config: Any,
-    model: KnownModel,
-    loop: AttitudeLoopModel,
-    rate_hz: float,
-    path: MeasurementPath,
-    velocity_filter: Callable[[], VelocityEstimator] | None,
-    axes: Sequence[str] = AXES,
-) -> StabilityReport:
-    """Margins of controller ``name`` with ``config`` at ``rate_hz`` on ``loop``."""
-    dt = 1.0 / rate_hz
+def check(name: str, config: Any, plant: Plant, axes: Sequence[str] = AXES) -> StabilityReport:
+    """Margins of controller ``name`` with ``config`` on ``plant``."""
+    dt = 1.0 / plant.rate_hz
     measured = tuple(
         margins(
             loop_response(
-                make_controller(name, model, dt, config),
-                model,
-                loop,
+                make_controller(name, plant.model, dt, config),
+                plant.model,
+                plant.loop,
                 dt,
                 axis,
-                path,
-                velocity_filter,
+                plant.path,
+                plant.velocity_filter,
             )
         )
         for axis in axes
     )
-    return StabilityReport(name, loop, measured)
+    return StabilityReport(name, plant.loop, measured)
 
 
 FEEDBACK_SCALES = (1.0, 0.85, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)
 OBSERVER_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25)
 
 
-def suggest(
-    name: str,
-    config: Any,
-    model: KnownModel,
-    loop: AttitudeLoopModel,
-    rate_hz: float,
-    path: MeasurementPath,
-    velocity_filter: Callable[[], VelocityEstimator] | None,
-) -> tuple[dict[str, Any], StabilityReport] | None:
+def suggest(name: str, config: Any, plant: Plant) -> tuple[dict[str, Any], StabilityReport] | None:
     """The fastest gain set of the bench's bandwidth family (feedback × s, observer × o,
     from ``config``) that meets the margins: the largest common scale that does, then
-    the observer raised back as far as it still does. ``None`` if none does."""
-    for s in FEEDBACK_SCALES:
-        observers = (
-            [1.0] if name == "px4-pid" else sorted({o for o in OBSERVER_SCALES if o >= s} | {s})
-        )
-        for o in reversed(observers):
-            overrides = scaled_overrides(name, s, o, config)
-            try:
-                candidate = with_overrides(config, overrides, name)
-                report = check(name, candidate, model, loop, rate_hz, path, velocity_filter)
-            except ConfigError:
-                continue
-            if report.ok:
-                return overrides, report
+    the observer raised back as far as it still does. If none does with the commanded
+    observer input, the same search with the realised one (whose observer leaves the
+    velocity loop). ``None`` if nothing does."""
+    bases: list[dict[str, Any]] = [{}]
+    if getattr(config, "observer_input", None) == "commanded":
+        bases.append({"observer_input": "realised"})
+    for base in bases:
+        for s in FEEDBACK_SCALES:
+            faster = {o for o in OBSERVER_SCALES if o >= s} | {s}
+            for o in [1.0] if name == "px4-pid" else sorted(faster, reverse=True):
+                overrides = base | scaled_overrides(name, s, o, config)
+                try:
+                    report = check(name, with_overrides(config, overrides, name), plant)
+                except ConfigError:
+                    continue
+                if report.ok:
+                    return overrides, report
     return None

@@ -443,20 +443,20 @@ def _check_margins(
 ) -> None:
     """The stability check before arming: refuse (unless forced) with the margins and a
     gain set that meets them."""
-    loop = opts.attitude_loop
-    assert loop is not None
+    assert opts.attitude_loop is not None
     path = measurement_path(opts.position_source, source)
-    report = stability.check(name, config, model, loop, rate, path, VelocityFilter)
+    plant = stability.Plant(model, opts.attitude_loop, rate, path, VelocityFilter)
+    report = stability.check(name, config, plant)
     tell(f"stability check: {report.describe()}")
     if report.ok:
         return
-    found = stability.suggest(name, config, model, loop, rate, path, VelocityFilter)
+    found = stability.suggest(name, config, plant)
     if found is None:
         advice = "no gain set of its bandwidth family meets them"
     else:
         overrides, better = found
-        gains = ", ".join(f"{k} = {v}" for k, v in overrides.items())
-        advice = f"these gains meet them ({better.describe()}): [gains.{name}] {gains}"
+        advice = (f"these gains meet them ({better.describe()}): [gains.{name}] "
+                  f"{stability.describe_gains(overrides)}")  # fmt: skip
     if opts.force:
         tell(f"flying anyway (--force); {advice}")
         return

@@ -10,9 +10,11 @@ from groundctl.control.registry import make_config, make_controller
 from groundctl.control.stability import (
     LoopResponse,
     MeasurementPath,
+    Plant,
     check,
     loop_response,
     margins,
+    suggest,
 )
 from groundctl.control.types import KnownModel
 from groundctl.mocap.source import VelocityFilter
@@ -73,7 +75,7 @@ def test_a_pure_velocity_loop_has_the_analytic_margins():
     k_v, tau = 3.0, 0.08
     loop = AttitudeLoopModel(order=1, delay=tau)
     config = make_config("cfo-mcpcc", {"k_p": [1e-6, 1e-6, 1.0], "k_v": [k_v, k_v, 3.0]})
-    report = check("cfo-mcpcc", config, MODEL, loop, 1000.0, EXACT, None, axes=["horizontal"])
+    report = check("cfo-mcpcc", config, Plant(MODEL, loop, 1000.0, EXACT, None), ["horizontal"])
     (m,) = report.axes
     hold = math.degrees(k_v * 1e-3 / 2)
     assert m.phase_margin_deg == pytest.approx(90 - math.degrees(k_v * tau) - hold, abs=0.5)
@@ -89,8 +91,8 @@ def test_commanded_input_loses_the_margin_the_realised_input_keeps():
     for kind in ("commanded", "realised"):
         gains = {"k_v": [2, 2, 2], "observer_omega": [1, 1, 1], "observer_input": kind}
         config = make_config("cfo-mcpcc", gains)
-        report = check("cfo-mcpcc", config, MODEL, loop, 100.0, path,
-                       lambda: VelocityFilter(20.0), axes=["horizontal"])  # fmt: skip
+        plant = Plant(MODEL, loop, 100.0, path, lambda: VelocityFilter(20.0))
+        report = check("cfo-mcpcc", config, plant, ["horizontal"])
         results[kind] = report.axes[0]
     assert not results["commanded"].stable
     assert results["realised"].stable and results["realised"].phase_margin_deg > 35
@@ -121,3 +123,14 @@ def test_the_vertical_probe_measures_the_observer_in_the_loop():
     np.testing.assert_allclose(np.abs(measured.response[band]), np.abs(expected[band]), rtol=0.02)
     phase_error = np.degrees(np.angle(measured.response[band] / expected[band]))
     assert np.max(np.abs(phase_error)) < 1.5
+
+
+def test_the_suggestion_for_the_commanded_input_is_the_realised_one():
+    """No bandwidth of the paper's literal observer input keeps the margins on a
+    PX4-like loop; the suggestion changes the input and meets them."""
+    loop = AttitudeLoopModel(order=1, delay=0.03, time_constant=0.25, thrust_time_constant=0.05)
+    plant = Plant(MODEL, loop, 100.0, MeasurementPath(), lambda: VelocityFilter(20.0))
+    config = make_config("cfo-mcpcc", {"observer_input": "commanded"})
+    assert not check("cfo-mcpcc", config, plant).ok
+    overrides, report = suggest("cfo-mcpcc", config, plant)
+    assert overrides["observer_input"] == "realised" and report.ok

@@ -173,7 +173,7 @@ def test_the_paper_literal_observer_input_is_refused_on_the_px4_loop(tmp_path: P
     """Table 2's gains with the commanded observer input: unstable on a PX4-like attitude
     loop, refused before arming with the margins and a gain set that meets them."""
     literal = tmp_path / "literal.toml"
-    text = re.sub(r"\[controller\.gains\][^\[]*",
+    text = re.sub(r"\[controller\.gains\]\n(?:[^\[\n].*\n|\n)*",
                   '[controller.gains]\nwhy = "Table 2"\nobserver_input = "commanded"\n\n',
                   CIRCLE.read_text(), count=1)  # fmt: skip
     literal.write_text(text)

@@ -72,8 +72,11 @@ def test_cfo_mcpcc_keeps_control_when_the_mass_steps_up_mid_circle(lab, tmp_path
 @pytest.mark.parametrize("controller", list(CONTROLLERS))
 def test_every_controller_flies_on_px4s_own_position(gps_lab, tmp_path, controller):
     """``--position-source telemetry``: PX4's LOCAL_POSITION_NED from its GPS-based EKF2,
-    no mocap in the loop."""
-    done = flights(gps_lab, tmp_path, controller, "circle, telemetry", pose_source="telemetry")
+    no mocap in the loop; missions/circle-telemetry.toml, the circle with gains that keep
+    their margins on the 30 Hz pose (the mocap gains are refused there, rightly)."""
+    mission = ROOT / "missions" / "circle-telemetry.toml"
+    done = flights(gps_lab, tmp_path, controller, "circle, telemetry", pose_source="telemetry",
+                   mission=mission)  # fmt: skip
     lost = [f.reason for f in done if not f.completed]
     assert not lost, f"{controller} lost control: {lost}"
     if controller == "cfo-mcpcc":
@@ -92,8 +95,9 @@ def test_the_paper_literal_observer_input_is_refused_before_arming(lab, tmp_path
     on PX4's attitude loop and refuses before arming, with a gain set that would do."""
     mission = tmp_path / "literal.toml"
     text = (ROOT / "missions" / "circle.toml").read_text()
-    text = re.sub(r"\[controller\.gains\][^\[]*", "[controller.gains]\nwhy = \"Table 2\"\n"
-                  "observer_input = \"commanded\"\n\n", text, count=1)  # fmt: skip
+    table = r"\[controller\.gains\]\n(?:[^\[\n].*\n|\n)*"  # up to the next table
+    literal = '[controller.gains]\nwhy = "Table 2"\nobserver_input = "commanded"\n\n'
+    text = re.sub(table, literal, text, count=1)
     mission.write_text(text)
     refused = fly(lab, tmp_path, "cfo-mcpcc", "refused", mission=mission)
     assert refused.returncode == 2
