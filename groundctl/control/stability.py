@@ -38,6 +38,14 @@ AXES = ("horizontal", "vertical")
 MIN_PHASE_MARGIN_DEG = 30.0
 MIN_GAIN_MARGIN_DB = 6.0
 IGNORED_GAIN_DB = 30.0
+LOW_END_GAIN_DB = 20.0
+"""|L| at the lowest line above which its integrators are counted from the slope alone."""
+SLOPE_TOLERANCE_DB = 8.0
+PHASE_TOLERANCE_DEG = 45.0
+"""Nearer crossover the count is trusted only where the slope (dB/decade, from −20 per
+integrator) and the phase (from −90° per integrator) both agree with it."""
+SHORT_RECORD_S = 51.2
+LONG_RECORD_S = 204.8
 """A phase crossing where ``|L|`` exceeds this (a loop gain that would have to fall 30×)
 is not a gain margin: a type-2 loop's phase hugs −180° at low frequency."""
 
@@ -102,6 +110,10 @@ class AxisMargins:
     gain_margin_db: float
     """The smaller of the increase and the decrease of loop gain that destabilise."""
     gain_margin_hz: float
+    judged: bool = True
+    """False when the band probed does not reach the loop's low-frequency asymptote (|L|
+    below 1 at the lowest line, or slope and phase disagreeing on the integrators there):
+    the Nyquist count cannot be trusted."""
 
     def meets(self, phase_margin_deg: float, gain_margin_db: float) -> bool:
         return (
@@ -111,6 +123,8 @@ class AxisMargins:
         )
 
     def describe(self) -> str:
+        if not self.judged:
+            return f"{self.axis}: CANNOT JUDGE (no low-frequency asymptote in the band probed)"
         if not self.stable:
             return f"{self.axis}: UNSTABLE"
         gm = "∞" if math.isinf(self.gain_margin_db) else f"{self.gain_margin_db:.1f} dB"
@@ -160,27 +174,28 @@ def loop_response(
     axis: str,
     path: MeasurementPath,
     velocity_filter: Callable[[], VelocityEstimator] | None,
-    record: float = 51.2,
-    settle: float = 20.0,
+    record: float = SHORT_RECORD_S,
+    settle: float = SHORT_RECORD_S / 2.0,
     lines: int = 40,
 ) -> LoopResponse:
     """Measure ``L(jω)`` of ``controller`` (fresh, not yet reset) on ``axis``.
 
     The vehicle hovers 1 m up at the model's hover thrust; the probe's lines are
-    0.002 rad (or normalised thrust) each above 0.5 Hz, falling as f⁴ below it: a loop
-    with four integrators (CFO2's two, the plant's two) would otherwise answer the slow
-    lines with more than its clamps allow. The motion stays millimetres and every
-    controller answers in its linear range."""
+    0.002 rad (or normalised thrust) each above 0.5 Hz, falling below it as f² for the
+    tilt (the drag leaves the position two integrators) and f⁴ for the thrust (a loop with
+    four integrators — CFO2's two, the plant's two — would otherwise answer the slow lines
+    with more than its clamps allow). The lowest line has three cycles in the record.
+    The motion stays millimetres and every controller answers in its linear range."""
     if axis not in AXES:
         raise ConfigError(f"axis must be one of {AXES}, got {axis!r}")
     if path.differentiated and velocity_filter is None:
         raise ConfigError("a differentiated measurement path needs a velocity filter")
-    freq = _probe_lines(record, 0.03, min(8.0, 0.4 / dt), lines)
+    freq = _probe_lines(record, 3.0 / record, min(8.0, 0.4 / dt), lines)
     omega = 2.0 * math.pi * freq
     k = np.arange(len(freq))
-    amplitude = 0.002 * np.minimum(1.0, (freq / 0.5) ** 4)
-    phase = -math.pi * k * (k - 1) / len(freq)  # Schroeder: a low crest factor
     horizontal = axis == "horizontal"
+    amplitude = 0.002 * np.minimum(1.0, (freq / 0.5) ** (2 if horizontal else 4))
+    phase = -math.pi * k * (k - 1) / len(freq)  # Schroeder: a low crest factor
     realised = loop.tilt_response(omega) if horizontal else loop.thrust_response(omega)
     to_accel = -model.gravity if horizontal else -model.max_thrust / model.mass
     command = amplitude * np.exp(1j * phase)  # phasors of the probe, sin convention
@@ -278,7 +293,13 @@ def margins(response: LoopResponse, points: int = 4000) -> AxisMargins:
     one_plus += 2.0 * math.pi * round((ph[0] - one_plus[0]) / (2.0 * math.pi))
     # Closed-loop RHP poles Z = -(arg(1 + L) at high frequency)/π (module docstring).
     unstable = round(-one_plus[-1] / math.pi)
-    stable = unstable <= 0 and abs(g[-1]) > 0.0 and g[-1] < 0.0
+    low_end_phase = math.degrees(phase[0]) + 90.0 * integrators
+    judged = bool(gain_db[0] >= LOW_END_GAIN_DB) or bool(
+        gain_db[0] > 0.0
+        and abs(slope + 20.0 * integrators) <= SLOPE_TOLERANCE_DB
+        and abs(low_end_phase) <= PHASE_TOLERANCE_DEG
+    )
+    stable = judged and unstable <= 0 and g[-1] < 0.0
     pm, wc = math.inf, math.nan
     for i in np.nonzero(np.diff(np.sign(g)))[0]:
         x = g[i] / (g[i] - g[i + 1])
@@ -294,27 +315,36 @@ def margins(response: LoopResponse, points: int = 4000) -> AxisMargins:
         level = abs(g[i] + x * (g[i + 1] - g[i]))
         if level < min(gm, IGNORED_GAIN_DB):
             gm, wg = level, float(grid[i] * (grid[i + 1] / grid[i]) ** x)
-    return AxisMargins(response.axis, bool(stable), pm, wc, gm, wg)
+    return AxisMargins(response.axis, bool(stable), pm, wc, gm, wg, judged)
 
 
 def check(name: str, config: Any, plant: Plant, axes: Sequence[str] = AXES) -> StabilityReport:
-    """Margins of controller ``name`` with ``config`` on ``plant``."""
+    """Margins of controller ``name`` with ``config`` on ``plant``. An axis whose loop
+    gain is still near 1 at the lowest line of the short record (a slow crossover, as
+    LADRC's without feed-forward) is measured again on a record four times as long."""
     dt = 1.0 / plant.rate_hz
-    measured = tuple(
-        margins(
-            loop_response(
-                make_controller(name, plant.model, dt, config),
-                plant.model,
-                plant.loop,
-                dt,
-                axis,
-                plant.path,
-                plant.velocity_filter,
-            )
+
+    def measure(axis: str, record: float) -> AxisMargins:
+        response = loop_response(
+            make_controller(name, plant.model, dt, config),
+            plant.model,
+            plant.loop,
+            dt,
+            axis,
+            plant.path,
+            plant.velocity_filter,
+            record=record,
+            settle=record / 2.0,
         )
-        for axis in axes
-    )
-    return StabilityReport(name, plant.loop, measured)
+        return margins(response)
+
+    measured = []
+    for axis in axes:
+        result = measure(axis, SHORT_RECORD_S)
+        if not result.judged:
+            result = measure(axis, LONG_RECORD_S)
+        measured.append(result)
+    return StabilityReport(name, plant.loop, tuple(measured))
 
 
 FEEDBACK_SCALES = (1.0, 0.85, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)

@@ -48,6 +48,30 @@ def test_a_loop_past_its_gain_margin_is_unstable():
     assert m.phase_margin_deg < 0
 
 
+def test_a_crossover_near_the_lowest_line_is_judged_from_slope_and_phase():
+    """L = k/(s(1 + s/a)) crossing at 0.09 Hz, probed from 0.06 Hz only: |L| there is a few
+    dB, but slope and phase both say one integrator, so the verdict stands."""
+    freq = np.geomspace(0.0586, 8.0, 40)
+    s = 2j * math.pi * freq
+    m = margins(LoopResponse("horizontal", freq, 0.56 / (s * (1 + s / 6.0))))
+    assert 0.0 < 20 * math.log10(abs(0.56 / s[0])) < 20.0
+    assert m.judged and m.stable
+    assert m.crossover_hz == pytest.approx(0.089, rel=0.03)
+
+
+def test_a_band_that_misses_the_low_frequency_asymptote_cannot_be_judged():
+    """Loop gain below 1 at the lowest line, or the slope of one integrator with the phase
+    of two (an all-pass at the band's edge): no verdict, and no flight."""
+    freq = np.geomspace(0.0586, 8.0, 40)
+    s = 2j * math.pi * freq
+    below = margins(LoopResponse("horizontal", freq, 0.2 / s))
+    assert not below.judged and not below.stable
+    assert "CANNOT JUDGE" in below.describe()
+    # k (z − s)/(s (z + s)): |L| = k/ω, phase −90° − 2 atan(ω/z), about −190° at 0.06 Hz.
+    twisted = margins(LoopResponse("horizontal", freq, 1.5 * (0.3 - s) / (s * (0.3 + s))))
+    assert not twisted.judged and not twisted.stable
+
+
 def test_the_probe_measures_the_controller_as_implemented():
     """CFO-MCPCC, realised input, exact model: the observer sees no disturbance and stays
     out of the loop, so L = A (k_v (s + k_p) + k_p D(s))/s², D the HOD2 derivative
