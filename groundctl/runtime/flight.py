@@ -205,14 +205,6 @@ async def fly(
 
     link.on_event = tell
     link.on_position = on_telemetry
-    if opts.attitude_loop is not None and not onboard:
-        try:
-            await asyncio.to_thread(_check_margins, name, config, model, rate, opts, source, tell)
-        except BaseException:
-            link.on_event, link.on_position = previous_event, previous_position
-            telemetry_csv.close()
-            log.close()
-            raise
     tell(
         f"mission {mission.source}, controller {name} at {rate:g} Hz "
         f"({'mission' if name in mission.controller_configs else 'published'} gains), "
@@ -224,6 +216,8 @@ async def fly(
     reason: str | None = None
     window = mission.tracking_window()
     try:
+        if opts.attitude_loop is not None and not onboard:  # before arming
+            await asyncio.to_thread(_check_margins, name, config, model, rate, opts, source, tell)
         sample = source.latest()
         if sample is None or not sample.valid:
             raise RuntimeError(f"no valid pose from {source.body}: is the stream running?")
@@ -460,8 +454,9 @@ def _check_margins(
     if opts.force:
         tell(f"flying anyway (--force); {advice}")
         return
-    raise FlightRefusedError(f"{report.describe()}. Refused before arming; {advice}. "
-                        "--force flies anyway.")  # fmt: skip
+    raise FlightRefusedError(
+        f"{report.describe()}. Refused before arming; {advice}. --force flies anyway."
+    )
 
 
 async def _set_params(link: VehicleLink, params: tuple[tuple[str, float], ...]) -> None:
