@@ -125,7 +125,14 @@ class Flight:
         return bool(self.metrics.get("completed", False))
 
     @property
+    def refused(self) -> bool:
+        """Refused before arming (by the stability check): it never flew."""
+        return not self.metrics and "Refused before arming" in self.output
+
+    @property
     def reason(self) -> str:
+        if self.refused:
+            return "refused before arming (stability check)"
         return str(self.metrics.get("reason", f"exit {self.returncode}"))
 
 
@@ -183,7 +190,7 @@ def results_table() -> str:
     for (configuration, controller), flights in groups.items():
         done = [f.rmse for f in flights if f.completed]
         rmse = f"{sum(done) / len(done):.4f} ({max(done):.4f})" if done else "—"
-        lost = sum(1 for f in flights if not f.completed)
+        lost = sum(1 for f in flights if not f.completed and not f.refused)
         reasons = sorted({f.reason for f in flights if not f.completed}) or ["completed"]
         first = flights[0]
         rows.append(f"| {configuration} | {controller} | {first.pose_source} | "
@@ -205,6 +212,6 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         "shared/px4-sitl (PX4 a70a558, SIH quadrotor X), `sim-bridge px4-lab` serving SIH's "
         f"ground truth as 120 Hz NatNet, `groundctl fly missions/circle.toml`, {FLIGHTS} "
         "flight(s) per row. RMSE over the tracking window; lost control = the guard held "
-        "and landed.\n\n"
+        "and landed; a flight refused before arming is not counted as lost.\n\n"
     )
     (ROOT / "docs" / "interop.md").write_text(header + table + "\n", encoding="utf-8")
