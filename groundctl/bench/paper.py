@@ -67,21 +67,27 @@ class BenchRun:
 
 
 def lost_control(log: SimulationLog, guard: GuardLimits, window: tuple[float, float]) -> str | None:
-    """The runtime guard's verdict on a lockstep flight: leaving the geofence, tilting
-    past the limit, or touching the ground while the mission is flying."""
-    if not np.all(np.isfinite(log.position)):
-        return "diverged (non-finite state)"
+    """The runtime guard's verdict on a lockstep flight: the earliest of leaving the
+    geofence, tilting past the limit, touching the ground while the mission is flying,
+    or a non-finite state, with its time."""
+    finite = np.all(np.isfinite(log.position), axis=1) & np.all(np.isfinite(log.euler), axis=1)
     lo, hi = np.array(guard.geofence_min), np.array(guard.geofence_max)
-    outside = np.any((log.position < lo) | (log.position > hi), axis=1)
-    if outside.any():
-        return f"geofence at t = {log.t[np.argmax(outside)]:.1f} s"
-    tilt = np.degrees(np.arccos(np.clip(np.cos(log.euler[:, 0]) * np.cos(log.euler[:, 1]), -1, 1)))
-    if tilt.max() > guard.max_tilt_deg:
-        return f"tilt {tilt.max():.0f}° at t = {log.t[np.argmax(tilt > guard.max_tilt_deg)]:.1f} s"
+    with np.errstate(invalid="ignore"):
+        outside = np.any((log.position < lo) | (log.position > hi), axis=1) & finite
+        cos_tilt = np.cos(log.euler[:, 0]) * np.cos(log.euler[:, 1])
+        tilt = np.degrees(np.arccos(np.clip(np.where(finite, cos_tilt, 1.0), -1.0, 1.0)))
     flying = (log.t > window[0]) & (log.t < window[1])
-    if np.any(log.landed & flying):
-        return f"crashed at t = {log.t[np.argmax(log.landed & flying)]:.1f} s"
-    return None
+    events = {
+        "diverged (non-finite state)": ~finite,
+        "geofence": outside,
+        f"tilt {tilt.max():.0f}°": tilt > guard.max_tilt_deg,
+        "crashed": log.landed & flying & finite,
+    }
+    first = [(int(np.argmax(rows)), name) for name, rows in events.items() if rows.any()]
+    if not first:
+        return None
+    index, name = min(first)
+    return f"{name} at t = {log.t[index]:.1f} s"
 
 
 def _observer_error(f_hat: Vec, f_true: Vec, keep: Vec) -> list[float] | None:
