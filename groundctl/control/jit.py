@@ -37,7 +37,10 @@ def source_fingerprint(root: Path) -> str:
     return digest.hexdigest()[:16]
 
 
+@cache
 def _use_fingerprinted_cache() -> None:
+    """Point numba at this source tree's cache folder, once, before the first kernel is
+    compiled (so importing the module for its numpy kernels touches no files)."""
     root = Path(__file__).resolve().parents[2]
     base = Path(os.environ.get("NUMBA_CACHE_DIR") or root / "groundctl" / "__pycache__" / "numba")
     folder = base / source_fingerprint(root)
@@ -50,11 +53,9 @@ def _use_fingerprinted_cache() -> None:
     numba.config.CACHE_DIR = str(folder)  # type: ignore[attr-defined]  # set by numba at import
 
 
-_use_fingerprinted_cache()
-
-
 @cache
 def _compile(fn: Callable[..., Any]) -> Callable[..., Any]:
+    _use_fingerprinted_cache()
     return cast(Callable[..., Any], numba.njit(cache=True, nogil=True)(fn))
 
 
