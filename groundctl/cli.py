@@ -306,8 +306,8 @@ def _check(args: argparse.Namespace) -> int:
         print(f"groundctl: {args.model} has no [attitude_loop]: run groundctl identify",
               file=sys.stderr)  # fmt: skip
         return 2
-    path = (stability.MeasurementPath(30.0, 0.01, differentiated=False)
-            if args.position_source == "telemetry" else stability.MeasurementPath())  # fmt: skip
+    path = (stability.TELEMETRY_PATH if args.position_source == "telemetry"
+            else stability.MeasurementPath())  # fmt: skip
     print(f"{mission.name} on {vehicle.source}: {vehicle.attitude_loop.describe()}")
     ok = True
     for name in args.controllers or list(CONTROLLERS):
@@ -324,13 +324,7 @@ def _check(args: argparse.Namespace) -> int:
         print(f"  {report.describe()}")
         if not report.ok:
             ok = False
-            found = stability.suggest(name, config, plant)
-            if found is None:
-                print("    no gain set of its bandwidth family meets the margins")
-            else:
-                overrides, better = found
-                gains = stability.describe_gains(overrides)
-                print(f"    suggested [gains.{name}] {gains}\n    → {better.describe()}")
+            print(f"    {stability.advice(name, config, plant)}")
     return 0 if ok else 1
 
 

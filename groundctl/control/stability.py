@@ -78,6 +78,11 @@ class MeasurementPath:
                 raise ConfigError(f"{name} must be in [0, 1] s, got {value!r}")
 
 
+TELEMETRY_PATH = MeasurementPath(30.0, 0.01, differentiated=False)
+"""The vehicle's own LOCAL_POSITION_NED (``--position-source telemetry``): 30 Hz, about
+10 ms late, its velocity from EKF2."""
+
+
 @dataclass(frozen=True)
 class Plant:
     """What a controller is checked against: the vehicle as groundctl models it, its
@@ -372,3 +377,14 @@ def suggest(name: str, config: Any, plant: Plant) -> tuple[dict[str, Any], Stabi
                 if report.ok:
                     return overrides, report
     return None
+
+
+def advice(name: str, config: Any, plant: Plant) -> str:
+    """What to fly instead when ``config`` misses the margins: :func:`suggest`'s gain set
+    with its margins, as a mission's gains table reads, or that none of the family does."""
+    found = suggest(name, config, plant)
+    if found is None:
+        return "no gain set of its bandwidth family meets the margins"
+    overrides, better = found
+    return (f"these gains meet them ({better.describe()}): [gains.{name}] "
+            f"{describe_gains(overrides)}")  # fmt: skip

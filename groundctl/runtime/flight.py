@@ -419,7 +419,7 @@ def measurement_path(position_source: str, source: MocapSource) -> stability.Mea
     """How the pose reaches the loop: mocap at its measured rate and reported latency
     (5 ms if it says none), or the vehicle's own 30 Hz LOCAL_POSITION_NED with velocity."""
     if position_source == "telemetry":
-        return stability.MeasurementPath(30.0, 0.01, differentiated=False)
+        return stability.TELEMETRY_PATH
     sample = source.latest()
     rate = source.stats().rate_hz or 120.0
     latency = sample.latency if sample is not None and sample.latency is not None else 0.005
@@ -444,13 +444,7 @@ def _check_margins(
     tell(f"stability check: {report.describe()}")
     if report.ok:
         return
-    found = stability.suggest(name, config, plant)
-    if found is None:
-        advice = "no gain set of its bandwidth family meets them"
-    else:
-        overrides, better = found
-        advice = (f"these gains meet them ({better.describe()}): [gains.{name}] "
-                  f"{stability.describe_gains(overrides)}")  # fmt: skip
+    advice = stability.advice(name, config, plant)
     if opts.force:
         tell(f"flying anyway (--force); {advice}")
         return
