@@ -285,9 +285,21 @@ def margins(response: LoopResponse, points: int = 4000) -> AxisMargins:
     f = response.frequency_hz
     gain_db = 20.0 * np.log10(np.abs(response.response))
     phase = np.unwrap(np.angle(response.response))
-    # Integrators at low frequency: the slope of |L| there, -20 dB/decade each.
-    slope = (gain_db[1] - gain_db[0]) / np.log10(f[1] / f[0])
-    integrators = max(0, round(-slope / 20.0))
+    # Integrators at low frequency: the slope of |L| over the lowest octave (fitted: a
+    # single line can be a few dB off, its probe being the weakest), -20 dB/decade each,
+    # says how many to within one; of the two counts either side, the one whose -90°
+    # each the phase agrees with.
+    low = max(2, int(np.count_nonzero(f <= 2.0 * f[0])))
+    slope = float(np.polyfit(np.log10(f[:low]), gain_db[:low], 1)[0])
+    by_slope = max(0.0, -slope / 20.0)
+
+    def phase_miss(n: int) -> float:
+        return abs((phase[0] + n * math.pi / 2 + math.pi) % (2.0 * math.pi) - math.pi)
+
+    integrators = min(
+        {math.floor(by_slope), math.ceil(by_slope)},
+        key=lambda n: (phase_miss(n), abs(n - by_slope)),
+    )
     phase += 2.0 * math.pi * round((-integrators * math.pi / 2 - phase[0]) / (2.0 * math.pi))
     grid = np.geomspace(f[0], f[-1], points)
     log_f = np.log10(f)

@@ -59,6 +59,31 @@ def test_a_crossover_near_the_lowest_line_is_judged_from_slope_and_phase():
     assert m.crossover_hz == pytest.approx(0.089, rel=0.03)
 
 
+@pytest.mark.parametrize(("gain", "phase_rad"), [(2.0, 0.5), (0.5, -0.5), (2.5, 0.6)])
+def test_a_lowest_line_a_few_db_off_does_not_change_the_verdict(gain, phase_rad):
+    """L = 16 (1 + s)³/(s⁴ (1 + s/60)²), CFO2's four integrators with the controller's
+    zeros: closed-loop stable (all roots of s⁴(1 + s/60)² + 16(1 + s)³ in the left
+    half-plane). The weakest probe line (f⁴ below 0.5 Hz) measured 6–8 dB and 30° off
+    makes its two-line slope read 2 or 9 integrators; the verdict and margins stand."""
+    characteristic = np.polyadd(
+        np.polymul([1, 0, 0, 0, 0], np.polymul([1 / 60, 1], [1 / 60, 1])),
+        16.0 * np.polymul(np.polymul([1, 1], [1, 1]), [1, 1]),
+    )
+    assert np.all(np.roots(characteristic).real < 0)
+    freq = np.geomspace(0.0586, 8.0, 40)
+    s = 2j * math.pi * freq
+    exact = 16.0 * (1 + s) ** 3 / (s**4 * (1 + s / 60.0) ** 2)
+    off = exact.copy()
+    off[0] *= gain * np.exp(1j * phase_rad)
+    clean, measured = (
+        margins(LoopResponse("vertical", freq, exact)),
+        margins(LoopResponse("vertical", freq, off)),
+    )
+    assert clean.stable and measured.stable and measured.judged
+    assert measured.phase_margin_deg == pytest.approx(clean.phase_margin_deg, abs=0.1)
+    assert measured.gain_margin_db == pytest.approx(clean.gain_margin_db, abs=0.1)
+
+
 def test_a_band_that_misses_the_low_frequency_asymptote_cannot_be_judged():
     """Loop gain below 1 at the lowest line, or the slope of one integrator with the phase
     of two (an all-pass at the band's edge): no verdict, and no flight."""
