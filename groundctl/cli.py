@@ -192,6 +192,11 @@ def format_flight_table(results: list[Any]) -> str:
             f"{m.get('rmse_m', nan):7.4f} {mae:>20} {peak:>20} "
             f"{late:>15} {m.get('mocap_rate_hz', nan):8.1f}  {outcome}"
         )
+        if "witness_rmse_m" in m:  # the telemetry pose's flight, as mocap saw it
+            mae = ",".join(f"{v:.3f}" for v in m["witness_mae_m"])
+            peak = ",".join(f"{v:.3f}" for v in m["witness_max_err_m"])
+            lines.append(f"{'':<12} {'(mocap)':<9} {m['witness_rmse_m']:7.4f} {mae:>20} "
+                         f"{peak:>20}")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -418,6 +423,7 @@ def _console(args: argparse.Namespace) -> int:
 
 
 DEFAULT_CONNECT = "udpin://127.0.0.1:14540"
+DEFAULT_MOCAP = "natnet://127.0.0.1"
 
 
 def _vehicle_options(parser: argparse.ArgumentParser) -> None:
@@ -427,12 +433,15 @@ def _vehicle_options(parser: argparse.ArgumentParser) -> None:
         help=f"MAVSDK URL of the vehicle (default: {DEFAULT_CONNECT})",
     )  # fmt: skip
     parser.add_argument(
-        "--mocap", default="natnet://127.0.0.1", metavar="URL",
-        help="natnet://, optitrack://, vicon://, qualisys:// or vrpn://HOST",
+        "--mocap", default=None, metavar="URL",
+        help="natnet://, optitrack://, vicon://, qualisys:// or vrpn://HOST, forwarded to "
+        f"the vehicle (default: {DEFAULT_MOCAP} when mocap is the pose source; none with "
+        "--position-source telemetry, unless given)",
     )  # fmt: skip
     parser.add_argument(
         "--position-source", choices=("mocap", "telemetry"), default="mocap",
-        help="close the loop on mocap (default) or the vehicle's LOCAL_POSITION_NED",
+        help="close the loop on mocap (default) or the vehicle's LOCAL_POSITION_NED (its "
+        "EKF2, fused from the mocap forwarded with --mocap, or its own GPS without)",
     )  # fmt: skip
     parser.add_argument("--log-dir", default="logs", help="where flight folders go (default: logs)")
     parser.add_argument(
@@ -626,6 +635,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command in ("fly", "console", "identify"):
         args.connect_given = args.connect is not None
         args.connect = args.connect or DEFAULT_CONNECT
+        if args.mocap is None and args.position_source == "mocap":
+            args.mocap = DEFAULT_MOCAP
     try:
         result: int = args.run(args)
     except ConfigError as exc:

@@ -100,7 +100,7 @@ class RuntimeProcess:
     def __init__(
         self,
         connect_url: str,
-        mocap_url: str,
+        mocap_url: str | None,
         log_root: Path,
         position_source: str = "mocap",
         sim_vehicle: str | None = None,

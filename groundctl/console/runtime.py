@@ -115,7 +115,7 @@ class ConsoleRuntime:
     def __init__(
         self,
         connect_url: str,
-        mocap_url: str,
+        mocap_url: str | None,
         log_root: Path,
         position_source: str = "mocap",
         sim_vehicle: str | None = None,
@@ -137,7 +137,7 @@ class ConsoleRuntime:
         self.connecting = False
         self._exit: contextlib.AsyncExitStack | None = None
         self._sim: contextlib.ExitStack | None = None
-        self._sim_urls = ("", "")
+        self._sim_urls: tuple[str, str | None] = ("", None)
         self._lock = threading.Lock()
         self._event_lock = threading.Lock()
         self._event_count = 0
@@ -345,7 +345,7 @@ class ConsoleRuntime:
         try:
             result = await fly(
                 mission, link, session.source, model, self.log_root, options,
-                self.controls, self._on_tick,
+                self.controls, self._on_tick, session.witness,
             )  # fmt: skip
         except Exception as err:  # fly() has said why; keep it for the screen
             state.error = f"{type(err).__name__}: {err}"

@@ -78,9 +78,10 @@ class MeasurementPath:
                 raise ConfigError(f"{name} must be in [0, 1] s, got {value!r}")
 
 
-TELEMETRY_PATH = MeasurementPath(30.0, 0.01, differentiated=False)
-"""The vehicle's own LOCAL_POSITION_NED (``--position-source telemetry``): 30 Hz, about
-10 ms late, its velocity from EKF2."""
+TELEMETRY_PATH = MeasurementPath(100.0, 0.01, differentiated=False)
+"""The vehicle's own LOCAL_POSITION_NED (``--position-source telemetry``): at the 100 Hz
+groundctl asks for (EKF2's output rate; a vehicle that streams slower is checked at its
+measured rate before arming), about 10 ms late, its velocity from EKF2."""
 
 
 @dataclass(frozen=True)

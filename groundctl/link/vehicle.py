@@ -214,6 +214,16 @@ class VehicleLink:
             lambda: TelemetryAsync(self.system).set_rate_attitude_quaternion(rate_hz),
         )
 
+    async def stream_position(self, rate_hz: float) -> CommandResult:
+        """Ask for LOCAL_POSITION_NED at ``rate_hz`` (PX4's onboard default is 30 Hz):
+        the pose source with ``--position-source telemetry``."""
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        return await self._command(
+            f"position stream at {rate_hz:g} Hz",
+            lambda: TelemetryAsync(self.system).set_rate_position_velocity_ned(rate_hz),
+        )
+
     def heartbeat_age(self, now: float | None = None) -> float:
         """s since the autopilot's last HEARTBEAT (inf: none yet)."""
         return (time.monotonic() if now is None else now) - self.snapshot().heartbeat_time

@@ -36,7 +36,7 @@ from groundctl.control.types import (
     VehicleState,
 )
 from groundctl.link.vehicle import TELEMETRY_COLUMNS, TelemetrySnapshot, VehicleLink
-from groundctl.logs.metrics import flight_metrics
+from groundctl.logs.metrics import flight_metrics, tracking_metrics
 from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
 from groundctl.mission.schema import Mission
 from groundctl.mocap.source import MocapSource, PoseSample, VelocityFilter
@@ -166,8 +166,11 @@ async def fly(
     options: FlightOptions | None = None,
     controls: FlightControls | None = None,
     progress: Progress | None = None,
+    witness: MocapSource | None = None,
 ) -> FlightResult:
-    """Arm, fly ``mission`` offboard, land, disarm; write the log folder."""
+    """Arm, fly ``mission`` offboard, land, disarm; write the log folder. A ``witness``
+    (mocap beside ``--position-source telemetry``) is logged every tick in witness.csv
+    and scored like the pose source: what the vehicle flew, not what it believed."""
     opts = options or FlightOptions()
     controls = controls or FlightControls()
     name = opts.controller or mission.controller
@@ -188,6 +191,14 @@ async def fly(
         "config.json", json.dumps(_config_record(mission, name, config, rate, opts), indent=2)
     )
     telemetry_csv = CsvStream(log.folder / "telemetry.csv", TELEMETRY_COLUMNS)
+    witness_csv = CsvStream(log.folder / "witness.csv", WITNESS_COLUMNS) if witness else None
+
+    def witness_row(t: float, now: float, reference: Reference) -> None:
+        seen = witness.latest() if witness is not None else None
+        if witness_csv is None or seen is None or not seen.valid:
+            return
+        witness_csv.row([t, now - seen.received, *map(float, seen.position),
+                         *map(float, reference.position)])  # fmt: skip
 
     def on_telemetry(s: TelemetrySnapshot) -> None:
         telemetry_csv.row(
@@ -270,6 +281,7 @@ async def fly(
             reason = guard_reason(guard, sample, now, late if t > 1.0 else 0.0, stats.rate_hz,
                                   link_age, rate_window)  # fmt: skip
             reference: Reference = trajectory.at(t)
+            witness_row(t, now, reference)
             if reason is not None:
                 if sample is not None:
                     _log_tick(log, t, now, sample, stats.rate_hz, reference, None, late, 0.0, 1,
@@ -342,6 +354,9 @@ async def fly(
         else:
             tell("landed and disarmed")
         metrics = _metrics(log, name, mission, rate, reason, window, source)
+        if witness_csv is not None:
+            witness_csv.close()
+            metrics |= _witness_metrics(log.folder / "witness.csv", window)
         metrics["observer_input"] = getattr(config, "observer_input", "none")
         log.write_json("metrics.json", metrics)
         try:
@@ -362,6 +377,8 @@ async def fly(
                 tell("offboard stop failed after an error")
         link.on_event, link.on_position = previous_event, previous_position
         telemetry_csv.close()
+        if witness_csv is not None:
+            witness_csv.close()
         log.close()
 
 
@@ -416,12 +433,14 @@ def _log_tick(
 
 
 def measurement_path(position_source: str, source: MocapSource) -> stability.MeasurementPath:
-    """How the pose reaches the loop: mocap at its measured rate and reported latency
-    (5 ms if it says none), or the vehicle's own 30 Hz LOCAL_POSITION_NED with velocity."""
+    """How the pose reaches the loop, at its measured rate: mocap with its reported
+    latency (5 ms if it says none), or the vehicle's LOCAL_POSITION_NED with velocity."""
+    rate = source.stats().rate_hz
     if position_source == "telemetry":
-        return stability.TELEMETRY_PATH
+        default = stability.TELEMETRY_PATH
+        return dataclasses.replace(default, pose_rate_hz=rate or default.pose_rate_hz)
     sample = source.latest()
-    rate = source.stats().rate_hz or 120.0
+    rate = rate or 120.0
     latency = sample.latency if sample is not None and sample.latency is not None else 0.005
     return stability.MeasurementPath(rate, latency)
 
@@ -468,6 +487,21 @@ async def _wait_disarmed(link: VehicleLink, controls: FlightControls, timeout: f
             controls.kill.clear()
         await asyncio.sleep(0.05)
     return False
+
+
+WITNESS_COLUMNS = ["t", "age", "x", "y", "z", "ref_x", "ref_y", "ref_z"]
+"""witness.csv: per tick, the mocap pose beside a telemetry pose source (s of mission
+time, s since it arrived, NED m) and the reference at that tick."""
+
+
+def _witness_metrics(path: Path, window: tuple[float, float]) -> dict[str, Any]:
+    """The witness's tracking figures as ``witness_rmse_m``, ``witness_mae_m`` and
+    ``witness_max_err_m``: the vehicle's tracking as mocap saw it."""
+    rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    if len(rows) == 0:
+        rows = np.zeros((0, len(WITNESS_COLUMNS)))
+    figures = tracking_metrics(rows[:, 0], rows[:, 2:5], rows[:, 5:8], window)
+    return {f"witness_{key}": figures[key] for key in ("rmse_m", "mae_m", "max_err_m")}
 
 
 def _metrics(

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
+from groundctl.control import stability
 from groundctl.control.types import KnownModel
 from groundctl.link.vehicle import TelemetryPoseSource, VehicleLink
 from groundctl.link.vision import VisionForwarder
@@ -53,10 +54,12 @@ def free_udp_ports(count: int) -> list[int]:
 
 
 @contextlib.contextmanager
-def sim_bridge(vehicle: str, mocap: bool = True, inner: str = "cfo") -> Iterator[tuple[str, str]]:
+def sim_bridge(
+    vehicle: str, mocap: bool = True, inner: str = "cfo"
+) -> Iterator[tuple[str, str | None]]:
     """sim-bridge in loopback with this vehicle and ``inner`` loop: yields (MAVSDK URL,
-    mocap URL). With ``mocap`` the vehicle fuses the NatNet pose groundctl forwards
-    (EKF2_EV_CTRL 3)."""
+    mocap URL, None without ``mocap``). With ``mocap`` the vehicle fuses the NatNet pose
+    groundctl forwards (EKF2_EV_CTRL 3)."""
     api, command, data = free_udp_ports(3)
     args = [
         sys.executable, "-m", "sim_bridge.cli", "--quiet", "--vehicle", vehicle,
@@ -69,7 +72,7 @@ def sim_bridge(vehicle: str, mocap: bool = True, inner: str = "cfo") -> Iterator
         args += ["--mocap", "none"]
     process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        yield f"udpin://127.0.0.1:{api}", f"natnet://127.0.0.1:{command}"
+        yield f"udpin://127.0.0.1:{api}", f"natnet://127.0.0.1:{command}" if mocap else None
     finally:
         process.terminate()
         try:
@@ -149,20 +152,26 @@ class VehicleSession:
     link: VehicleLink
     source: MocapSource
     forwarder: VisionForwarder | None
+    witness: MocapSource | None = None
+    """Mocap beside a telemetry pose source: logged and scored, not flown on."""
 
 
 @contextlib.asynccontextmanager
 async def vehicle_session(
     connect_url: str,
-    mocap_url: str,
+    mocap_url: str | None,
     position_source: str,
     say: Callable[[str], None],
     timeout: float = 60.0,
 ) -> AsyncIterator[VehicleSession]:
-    """Open the pose source, connect, subscribe telemetry and forward mocap to the
-    vehicle (50 Hz); everything is stopped again on the way out."""
+    """Open mocap (if ``mocap_url``), connect, subscribe telemetry and forward mocap to
+    the vehicle (50 Hz); the pose source is mocap or, with ``position_source``
+    "telemetry", the vehicle's own estimate (fused from the forwarded mocap in a lab, from
+    its GPS without mocap). Everything is stopped again on the way out."""
+    if position_source == "mocap" and mocap_url is None:
+        raise ConnectionError("mocap is the pose source, but no mocap URL was given")
     mocap: MocapSource | None = None
-    if position_source == "mocap":
+    if mocap_url is not None:
         mocap = open_source(mocap_url, "vehicle")
         await mocap.start(timeout=timeout)
     try:
@@ -179,12 +188,15 @@ async def vehicle_session(
                 forwarder.start()
             try:
                 source: MocapSource
-                if mocap is None:
+                if position_source == "telemetry":
+                    await link.stream_position(stability.TELEMETRY_PATH.pose_rate_hz)
                     source = TelemetryPoseSource(link)
                     await source.start(timeout=timeout)
                 else:
+                    assert mocap is not None
                     source = mocap
-                yield VehicleSession(system, link, source, forwarder)
+                witness = mocap if source is not mocap else None
+                yield VehicleSession(system, link, source, forwarder, witness)
             finally:
                 if forwarder is not None:
                     await forwarder.stop()
@@ -215,8 +227,9 @@ async def run_flight(
     ) as session:
         await _ready(session.link, timeout, need_position=True)
         return await fly(
-            mission, session.link, session.source, model, log_root, options, controls, progress
-        )
+            mission, session.link, session.source, model, log_root, options, controls,
+            progress, session.witness,
+        )  # fmt: skip
 
 
 class ProgressLine:
@@ -257,7 +270,9 @@ class FlightSetup:
     sim: bool = False
     """Start sim-bridge in loopback for each flight."""
     connect_url: str = "udpin://127.0.0.1:14540"
-    mocap_url: str = "natnet://127.0.0.1"
+    mocap_url: str | None = "natnet://127.0.0.1"
+    """The mocap system; None: none (``--position-source telemetry`` on a vehicle with
+    its own position, e.g. GPS)."""
     log_root: Path = Path("logs")
     position_source: str = "mocap"
     inner: str = "cfo"

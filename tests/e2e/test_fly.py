@@ -373,9 +373,44 @@ def test_the_vehicles_own_position_as_the_pose_source(tmp_path: Path) -> None:
     config = json.loads((folder / "config.json").read_text())
     assert config["position_source"] == "telemetry"
     metrics = json.loads((folder / "metrics.json").read_text())
-    # LOCAL_POSITION_NED at PX4's onboard rate, not 120 Hz mocap
-    assert 20.0 < metrics["mocap_rate_hz"] < 100.0
+    # LOCAL_POSITION_NED at the 100 Hz groundctl asks for (PX4's onboard default is 30)
+    assert 90.0 < metrics["mocap_rate_hz"] < 105.0
     assert metrics["completed"] and metrics["rmse_m"] < 0.1
+    assert not (folder / "witness.csv").exists() and "witness_rmse_m" not in metrics
+
+
+def test_the_vehicles_own_position_in_a_mocap_lab_is_scored_against_mocap(
+    start_bridge: Any, tmp_path: Path
+) -> None:
+    """--position-source telemetry with --mocap: the mocap is forwarded (the vehicle's
+    EKF2 fuses it) and logged beside the pose flown, in witness.csv and metrics.json."""
+    bridge, mocap = _mocap_bridge(start_bridge)
+    mission = tmp_path / "hover.toml"
+    mission.write_text(
+        HOVER_MISSION.format(name="hover", land_after_hold=2.0).replace(
+            "duration = 30.0", "duration = 6.0"
+        )
+    )
+    logs = tmp_path / "logs"
+    flight = groundctl(
+        str(mission), "--connect", f"udpin://127.0.0.1:{bridge.api_port}", "--mocap", mocap,
+        "--position-source", "telemetry", "--log-dir", str(logs), cwd=tmp_path,
+    )  # fmt: skip
+    code, out, err = finish(flight)
+    assert code == 0, f"{out}\n{err[-3000:]}"
+    assert "(mocap)" in out  # the table's row for the flight as mocap saw it
+    (folder,) = flight_folders(logs)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["completed"] and 90.0 < metrics["mocap_rate_hz"] < 105.0
+    witness = np.loadtxt(folder / "witness.csv", delimiter=",", skiprows=1)
+    ticks = {k: np.asarray(v) for k, v in read_ticks(folder).items()}
+    assert len(witness) > 0.9 * len(ticks["t"])
+    assert 0.0 < metrics["witness_rmse_m"] < 0.1
+    # the vehicle's estimate is of the pose mocap sees: within centimetres of it
+    common = min(len(witness), len(ticks["t"]))
+    np.testing.assert_allclose(witness[:common, 0], ticks["t"][:common])
+    gap = witness[:common, 2:5] - np.column_stack([ticks[a][:common] for a in "xyz"])
+    assert float(np.sqrt(np.mean(np.sum(gap**2, axis=1)))) < 0.03
 
 
 def test_ctrl_c_aborts_hold_then_land(start_bridge: Any, tmp_path: Path) -> None:
