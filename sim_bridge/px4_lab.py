@@ -45,6 +45,15 @@ TRUTH_PORT = 19410
 """…and its SIH display link (HIL_STATE_QUATERNION) to UDP 19410 + N."""
 QUIET = {"SDLOG_MODE": -1}
 """PX4's own flight log (ULog) off: it costs CPU and disk on every run."""
+SIH_IMU = {"EKF2_ACC_NOISE": 1.0, "EKF2_GYR_NOISE": 0.09}
+"""EKF2 told the noise of SIH's simulated IMU, as a lab tunes EKF2 to its vehicle's.
+Armed, SIH adds white noise of 0.5, 1.7, 1.4 m/s² and 0.14, 0.07, 0.03 rad/s (x, y, z)
+to every 250 Hz sample (``Sih::reconstruct_sensors_signals``); over EKF2's 10 ms step
+that is 1.07 m/s² and 0.089 rad/s on the worst axis, against PX4's defaults of 0.35 and
+0.015 (a real IMU's). Left at the defaults, EKF2 trusts its roll gyro 6× too much: its
+tilt wanders 1–2° from SIH's truth and its east velocity by 0.13 m/s rms, which a loop
+flying on ``--position-source telemetry`` chases (0.13 m RMSE against mocap on the
+circle; 0.10 m with these)."""
 
 
 def _die_with_parent() -> None:
@@ -240,9 +249,11 @@ def lab_parameters(
     extra: Mapping[str, float] | None = None, vision: bool = True
 ) -> dict[str, float]:
     """The vision-only EKF2 setup (or, ``vision=False``, PX4's defaults: EKF2 on SIH's
-    simulated GPS, barometer and magnetometer), PX4's log off, then ``extra`` on top."""
+    simulated GPS, barometer and magnetometer), PX4's log off, EKF2's IMU noise that of
+    SIH (:data:`SIH_IMU`), then ``extra`` on top."""
     params: dict[str, float] = {p.name: p.value for p in VISION_LAB} if vision else {}
     params.update(QUIET)
+    params.update(SIH_IMU)
     params.update(extra or {})
     return params
 

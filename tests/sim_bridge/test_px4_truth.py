@@ -1,4 +1,5 @@
-"""PX4 SITL's ground truth made into mocap: its projection, and the quantisation filter."""
+"""PX4 SITL in a mocap lab: its ground truth made into mocap (projection, quantisation
+filter) and the parameters it starts with."""
 
 import math
 
@@ -6,6 +7,7 @@ import numpy as np
 import pytest
 
 from groundctl.link.lab_params import VISION_LAB, qgc_parameter_file
+from sim_bridge.px4_lab import SIH_IMU, lab_parameters
 from sim_bridge.px4_truth import EARTH_RADIUS, GeodeticOrigin, QuantisedPositionFilter
 
 ORIGIN = GeodeticOrigin()
@@ -57,3 +59,14 @@ def test_the_lab_parameters_are_a_qgc_parameter_file():
         parameter = next(p for p in VISION_LAB if p.name == row[2])
         assert row[0] == "3" and row[4] == ("6" if parameter.integer else "9")
         assert float(row[3]) == pytest.approx(parameter.value)
+
+
+def test_ekf2_is_told_the_noise_of_sihs_imu():
+    """SIH's worst axes, 1.7 m/s² and 0.14 rad/s per 250 Hz sample, over EKF2's 10 ms step
+    (the accelerometer's capped at PX4's maximum, 1.0); a user's --param still wins."""
+    per_step = math.sqrt(0.004 / 0.010)
+    assert SIH_IMU["EKF2_ACC_NOISE"] == pytest.approx(min(1.7 * per_step, 1.0))
+    assert SIH_IMU["EKF2_GYR_NOISE"] == pytest.approx(0.14 * per_step, abs=0.002)
+    assert lab_parameters(vision=False)["EKF2_ACC_NOISE"] == SIH_IMU["EKF2_ACC_NOISE"]
+    chosen = lab_parameters({"EKF2_GYR_NOISE": 0.05})
+    assert chosen["EKF2_GYR_NOISE"] == 0.05 and chosen["EKF2_EV_CTRL"] == 15
