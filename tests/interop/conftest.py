@@ -57,14 +57,14 @@ class Lab:
         return (result.stdout + result.stderr).decode(errors="replace")
 
 
-def start_lab(folder: Path, ekf: str = "vision") -> Lab:
+def start_lab(folder: Path) -> Lab:
     instance = next(_instances)
     command, data = free_udp_ports(2)
     log = folder / f"px4-lab-{instance}.log"
     args = [
         sys.executable, "-m", "sim_bridge.cli", "px4-lab", "--rootfs", ROOTFS,
         "--instance", str(instance), "--mocap", f"natnet://127.0.0.1:{command}",
-        "--mocap-data-port", str(data), "--ekf", ekf, "--px4-log", str(folder / "px4.log"),
+        "--mocap-data-port", str(data), "--px4-log", str(folder / "px4.log"),
     ]  # fmt: skip
     with log.open("wb") as out:
         process = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT)
@@ -90,16 +90,6 @@ def stop_lab(lab: Lab) -> None:
 def lab(tmp_path: Path) -> Iterator[Lab]:
     """A PX4 SITL mocap lab of this test's own."""
     started = start_lab(tmp_path)
-    try:
-        yield started
-    finally:
-        stop_lab(started)
-
-
-@pytest.fixture
-def gps_lab(tmp_path: Path) -> Iterator[Lab]:
-    """PX4 SITL on its own GPS-based EKF2 (no vision): for the telemetry pose source."""
-    started = start_lab(tmp_path, ekf="gps")
     try:
         yield started
     finally:
@@ -178,11 +168,12 @@ def fly(
 
 def results_table() -> str:
     """One row per configuration: controller, pose source, disturbance, flights, RMSE
-    (mean, worst), lost control, reasons."""
+    (mean, worst) on the pose flown and, beside a telemetry pose, against mocap; lost
+    control, reasons."""
     rows = [
         "| configuration | controller | pose source | disturbance | flights | RMSE m mean (worst) "
-        "| lost control | result |",
-        "|---|---|---|---|---|---|---|---|",
+        "| against mocap | lost control | result |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[tuple[str, str], list[Flight]] = {}
     for f in RESULTS:
@@ -190,11 +181,15 @@ def results_table() -> str:
     for (configuration, controller), flights in groups.items():
         done = [f.rmse for f in flights if f.completed]
         rmse = f"{sum(done) / len(done):.4f} ({max(done):.4f})" if done else "—"
+        seen = [f.metrics["witness_rmse_m"] for f in flights
+                if f.completed and "witness_rmse_m" in f.metrics]  # fmt: skip
+        witness = f"{sum(seen) / len(seen):.4f} ({max(seen):.4f})" if seen else "—"
         lost = sum(1 for f in flights if not f.completed and not f.refused)
         reasons = sorted({f.reason for f in flights if not f.completed}) or ["completed"]
         first = flights[0]
         rows.append(f"| {configuration} | {controller} | {first.pose_source} | "
-                    f"{first.disturbance} | {len(flights)} | {rmse} | {lost} of {len(flights)} | "
+                    f"{first.disturbance} | {len(flights)} | {rmse} | {witness} | "
+                    f"{lost} of {len(flights)} | "
                     f"{'; '.join(reasons)} |")  # fmt: skip
     return "\n".join(rows)
 

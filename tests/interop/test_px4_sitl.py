@@ -69,16 +69,15 @@ def test_cfo_mcpcc_keeps_control_when_the_mass_steps_up_mid_circle(lab, tmp_path
     assert max(f.rmse for f in done) <= 0.05
 
 
-@pytest.mark.parametrize("controller", list(CONTROLLERS))
-def test_every_controller_flies_on_px4s_own_position(gps_lab, tmp_path, controller):
-    """``--position-source telemetry``: PX4's LOCAL_POSITION_NED from its GPS-based EKF2,
-    no mocap in the loop; missions/circle-telemetry.toml, the circle with gains that keep
-    their margins on the 30 Hz pose (the mocap gains are refused there, rightly)."""
-    mission = ROOT / "missions" / "circle-telemetry.toml"
-    done = flights(gps_lab, tmp_path, controller, "circle, telemetry", pose_source="telemetry",
-                   mission=mission)  # fmt: skip
+@pytest.mark.parametrize("controller", [*CONTROLLERS, ONBOARD])
+def test_every_controller_flies_on_px4s_own_position(lab, tmp_path, controller):
+    """``--position-source telemetry`` in the mocap lab: groundctl forwards the mocap and
+    flies on PX4's LOCAL_POSITION_NED (EKF2 fusing that vision, 100 Hz), the mocap only
+    logged beside it; scored on the pose flown, like every flight, and against mocap."""
+    done = flights(lab, tmp_path, controller, "circle, telemetry", pose_source="telemetry")
     lost = [f.reason for f in done if not f.completed]
     assert not lost, f"{controller} lost control: {lost}"
+    assert all(math.isfinite(f.metrics["witness_rmse_m"]) for f in done)
     if controller == "cfo-mcpcc":
         assert max(f.rmse for f in done) <= 0.10
 
