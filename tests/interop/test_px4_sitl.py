@@ -73,8 +73,12 @@ def test_cfo_mcpcc_keeps_control_when_the_mass_steps_up_mid_circle(lab, tmp_path
 def test_every_controller_flies_on_px4s_own_position(lab, tmp_path, controller):
     """``--position-source telemetry`` in the mocap lab: groundctl forwards the mocap and
     flies on PX4's LOCAL_POSITION_NED (EKF2 fusing that vision, 100 Hz), the mocap only
-    logged beside it; scored on the pose flown, like every flight, and against mocap."""
-    done = flights(lab, tmp_path, controller, "circle, telemetry", pose_source="telemetry")
+    logged beside it; scored on the pose flown, like every flight, and against mocap.
+    missions/circle-telemetry.toml: circle.toml with cfo-mcpcc's vertical observer at the
+    margin this path leaves."""
+    mission = ROOT / "missions" / "circle-telemetry.toml"
+    done = flights(lab, tmp_path, controller, "circle, telemetry", pose_source="telemetry",
+                   mission=mission)  # fmt: skip
     lost = [f.reason for f in done if not f.completed]
     assert not lost, f"{controller} lost control: {lost}"
     assert all(math.isfinite(f.metrics["witness_rmse_m"]) for f in done)
