@@ -57,14 +57,14 @@ class Lab:
         return (result.stdout + result.stderr).decode(errors="replace")
 
 
-def start_lab(folder: Path) -> Lab:
+def start_lab(folder: Path, ekf: str = "vision") -> Lab:
     instance = next(_instances)
     command, data = free_udp_ports(2)
     log = folder / f"px4-lab-{instance}.log"
     args = [
         sys.executable, "-m", "sim_bridge.cli", "px4-lab", "--rootfs", ROOTFS,
         "--instance", str(instance), "--mocap", f"natnet://127.0.0.1:{command}",
-        "--mocap-data-port", str(data), "--px4-log", str(folder / "px4.log"),
+        "--mocap-data-port", str(data), "--ekf", ekf, "--px4-log", str(folder / "px4.log"),
     ]  # fmt: skip
     with log.open("wb") as out:
         process = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT)
@@ -90,6 +90,16 @@ def stop_lab(lab: Lab) -> None:
 def lab(tmp_path: Path) -> Iterator[Lab]:
     """A PX4 SITL mocap lab of this test's own."""
     started = start_lab(tmp_path)
+    try:
+        yield started
+    finally:
+        stop_lab(started)
+
+
+@pytest.fixture
+def gps_lab(tmp_path: Path) -> Iterator[Lab]:
+    """PX4 SITL on its stock GPS-based EKF2 (no vision): a vehicle not yet set up for the lab."""
+    started = start_lab(tmp_path, ekf="gps")
     try:
         yield started
     finally:
