@@ -460,7 +460,9 @@ def _check_margins(
     path = measurement_path(opts.position_source, source)
     plant = stability.Plant(model, opts.attitude_loop, rate, path, VelocityFilter)
     report = stability.check(name, config, plant)
-    tell(f"stability check: {report.describe()}")
+    tell(f"stability check: {report.describe()} (pose {path.pose_rate_hz:.2f} Hz, "
+         f"{path.pose_latency * 1e3:.0f} ms late, velocity "
+         f"{'differentiated' if path.differentiated else 'from the vehicle'})")  # fmt: skip
     if report.ok:
         return
     advice = stability.advice(name, config, plant)

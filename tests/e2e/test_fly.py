@@ -167,6 +167,7 @@ def test_circle_with_cfo_mcpcc_over_the_px4_loop(tmp_path: Path) -> None:
     assert metrics["completed"] and metrics["rmse_m"] < CFO_PX4_LOOP_RMSE_BOUND
     events = (folder / "events.log").read_text()
     assert "stability check: cfo-mcpcc meets the margins" in events
+    assert re.search(r"\(pose 1[12]\d\.\d\d Hz, \d+ ms late, velocity differentiated\)", events)
 
 
 def test_the_paper_literal_observer_input_is_refused_on_the_px4_loop(tmp_path: Path) -> None:
