@@ -295,7 +295,7 @@ def margins(response: LoopResponse, points: int = 4000) -> AxisMargins:
     by_slope = max(0.0, -slope / 20.0)
 
     def phase_miss(n: int) -> float:
-        return abs((phase[0] + n * math.pi / 2 + math.pi) % (2.0 * math.pi) - math.pi)
+        return float(abs((phase[0] + n * math.pi / 2 + math.pi) % (2.0 * math.pi) - math.pi))
 
     integrators = min(
         {math.floor(by_slope), math.ceil(by_slope)},
