@@ -38,6 +38,8 @@ AXES = ("horizontal", "vertical")
 MIN_PHASE_MARGIN_DEG = 30.0
 MIN_GAIN_MARGIN_DB = 6.0
 IGNORED_GAIN_DB = 30.0
+"""A phase crossing where ``|L|`` exceeds this (a loop gain that would have to fall 30×)
+is not a gain margin: a type-2 loop's phase hugs −180° at low frequency."""
 LOW_END_GAIN_DB = 20.0
 """|L| at the lowest line above which its integrators are counted from the slope alone."""
 SLOPE_TOLERANCE_DB = 8.0
@@ -46,8 +48,7 @@ PHASE_TOLERANCE_DEG = 45.0
 integrator) and the phase (from −90° per integrator) both agree with it."""
 SHORT_RECORD_S = 51.2
 LONG_RECORD_S = 204.8
-"""A phase crossing where ``|L|`` exceeds this (a loop gain that would have to fall 30×)
-is not a gain margin: a type-2 loop's phase hugs −180° at low frequency."""
+"""s probed: the short record first, the long one where the short cannot judge."""
 
 
 class VelocityEstimator(Protocol):

@@ -194,8 +194,10 @@ async def fly(
     witness_csv = CsvStream(log.folder / "witness.csv", WITNESS_COLUMNS) if witness else None
 
     def witness_row(t: float, now: float, reference: Reference) -> None:
-        seen = witness.latest() if witness is not None else None
-        if witness_csv is None or seen is None or not seen.valid:
+        if witness is None or witness_csv is None:
+            return
+        seen = witness.latest()
+        if seen is None or not seen.valid:
             return
         witness_csv.row([t, now - seen.received, *map(float, seen.position),
                          *map(float, reference.position)])  # fmt: skip
