@@ -6,8 +6,9 @@ setpoint — and measures the controller as implemented, as a black box behind t
 :class:`~groundctl.control.outer.OuterLoopController` interface. A small multisine is
 sent into the identified :class:`~groundctl.control.attitude_loop.AttitudeLoopModel`;
 its exact steady-state response moves the vehicle; that motion reaches the controller
-through the real measurement path (mocap samples at their rate and latency, groundctl's
-velocity filter, the vehicle's own attitude a few ms late); the controller's answer at
+through the measurement path (mocap samples at their rate through groundctl's velocity
+filter, then their latency and, on average over the stream's phase, a zero-order hold
+at their rate; the vehicle's own attitude a few ms late); the controller's answer at
 each line gives ``L(jω) = −ZOH(jω)·answer/probe``. Gain and phase margins follow, and
 the Nyquist criterion — the loop has no unstable open-loop poles, and its integrators
 are counted from the low-frequency slope — says whether the closed loop is stable.
@@ -211,6 +212,7 @@ def loop_response(
     accel = command * realised * to_accel * drag
     hover = np.array([0.0, 0.0, -1.0])
     axis_index = 0 if horizontal else 2
+    unit = np.eye(3)[axis_index]
 
     def at(phasors: Complex, t: npt.NDArray[np.floating[Any]]) -> Vec:
         result: Vec = np.imag(np.exp(1j * np.outer(t, omega)) @ phasors)
@@ -218,37 +220,40 @@ def loop_response(
 
     total = settle + record
     ticks: Vec = np.arange(round(total / dt), dtype=np.float64) * dt
-    samples = np.arange(math.ceil(total * path.pose_rate_hz) + 1) / path.pose_rate_hz
-    positions = at(accel / (1j * omega) ** 2, samples)
-    velocities = at(accel / (1j * omega), samples)
-    tilts_sampled = at(command * realised, samples) if horizontal else np.zeros(len(samples))
-    vehicle_tilt = at(command * realised, ticks - path.attitude_latency) if horizontal else None
-    arrivals = samples + path.pose_latency
-    estimator = velocity_filter() if velocity_filter is not None else None
-
-    def pose(j: int) -> tuple[Vec, Vec, Vec]:
-        p = hover.copy()
-        p[axis_index] += positions[j]
-        v = np.zeros(3)
-        v[axis_index] = velocities[j]
-        if estimator is not None:
-            v = estimator.update(float(samples[j]), p)
-        return p, v, quat_from_euler(0.0, float(tilts_sampled[j]), 0.0)
+    position = accel / (1j * omega) ** 2
+    velocity = accel / (1j * omega)
+    if path.differentiated:  # groundctl's filter, run on the samples at the pose rate
+        assert velocity_filter is not None
+        estimator = velocity_filter()
+        samples: Vec = np.arange(math.ceil(total * path.pose_rate_hz)) / path.pose_rate_hz
+        moved = at(position, samples)
+        estimated = np.empty(len(samples))
+        for j, t in enumerate(samples):
+            estimated[j] = estimator.update(float(t), hover + moved[j] * unit)[axis_index]
+        settled = samples >= settle
+        velocity = _line_phasors(samples[settled], estimated[settled], omega)
+    # The loop reads a stream that runs on its own clock: on average over the stream's
+    # phase, a pose is its latency plus a zero-order hold at the pose rate old. Sampled
+    # literally, the beat between the two grids puts products of the strong lines onto
+    # the slow ones (the thrust probe's are f⁴ weak) and the verdict hangs on the rate.
+    period = 1.0 / path.pose_rate_hz
+    seen = np.exp(-1j * omega * path.pose_latency) * (1.0 - np.exp(-1j * omega * period))
+    seen /= 1j * omega * period
+    positions = at(position * seen, ticks)
+    velocities = at(velocity * seen, ticks)
+    pose_tilts = at(command * realised * seen, ticks) if horizontal else np.zeros(len(ticks))
+    vehicle_tilts = at(command * realised, ticks - path.attitude_latency) if horizontal else None
 
     reference = Reference(hover.copy())
     controller.reset(VehicleState(hover.copy(), np.zeros(3)), reference)
     answer = np.empty(len(ticks))
-    j_next = 0
-    p, v, q = hover.copy(), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
-    for n, t in enumerate(ticks):
-        while j_next < len(samples) and arrivals[j_next] <= t + 1e-12:
-            p, v, q = pose(j_next)
-            j_next += 1
+    for n in range(len(ticks)):
+        q = quat_from_euler(0.0, float(pose_tilts[n]), 0.0)
         q_vehicle = (
-            quat_from_euler(0.0, float(vehicle_tilt[n]), 0.0) if vehicle_tilt is not None else q
+            q if vehicle_tilts is None else quat_from_euler(0.0, float(vehicle_tilts[n]), 0.0)
         )
-        out = controller.step(dt, VehicleState(p, v, q, q_vehicle), reference)
-        sp = out.setpoint
+        state = VehicleState(hover + positions[n] * unit, velocities[n] * unit, q, q_vehicle)
+        sp = controller.step(dt, state, reference).setpoint
         answer[n] = sp.pitch if horizontal else sp.thrust - model.hover_thrust
     window = ticks >= settle
     phasors = _line_phasors(ticks[window], answer[window], omega)

@@ -1,6 +1,7 @@
 """The stability check against loops whose margins are known in closed form."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,6 +130,44 @@ def test_a_pure_velocity_loop_has_the_analytic_margins():
     hold = math.degrees(k_v * 1e-3 / 2)
     assert m.phase_margin_deg == pytest.approx(90 - math.degrees(k_v * tau) - hold, abs=0.5)
     assert m.gain_margin_db == pytest.approx(-20 * math.log10(2 * k_v * tau / math.pi), abs=0.3)
+
+
+@pytest.mark.parametrize("pose_rate", [97.0, 100.0, 101.0, 120.0])
+def test_a_pose_stream_costs_its_latency_and_half_a_period(pose_rate):
+    """The pure velocity loop again, at 100 Hz, its pose (and velocity) from a stream
+    on its own clock 10 ms late: on average a pose is 10 ms + a zero-order hold of the
+    stream old, PM = 90° − k_v (τ + 10 ms + T/2 + dt/2), whatever the two rates beat at.
+    (CFO2 slowed to ω 0.01, out of the loop: it would see the pose's lag behind the
+    vehicle's attitude as disturbance, a real but not a closed-form effect.)"""
+    k_v, tau, latency, dt = 3.0, 0.08, 0.01, 0.01
+    loop = AttitudeLoopModel(order=1, delay=tau)
+    gains = {"k_p": [1e-6, 1e-6, 1.0], "k_v": [k_v, k_v, 3.0], "observer_omega": [0.01] * 3}
+    config = make_config("cfo-mcpcc", gains)
+    path = MeasurementPath(pose_rate, latency, attitude_latency=0.0, differentiated=False)
+    (m,) = check("cfo-mcpcc", config, Plant(MODEL, loop, 1 / dt, path, None), ["horizontal"]).axes
+    age = tau + latency + 0.5 / pose_rate + dt / 2
+    assert m.phase_margin_deg == pytest.approx(90 - math.degrees(k_v * age), abs=0.2)
+
+
+def test_the_verdict_does_not_hang_on_a_pose_rate_near_the_loop_rate():
+    """LADRC on PX4 SITL's identified loop, flying PX4's 100 Hz position estimate at
+    100 Hz: a measured stream rate of 101 Hz (a burst of arrivals) used to beat with the
+    loop at 1 Hz and the check called the vertical loop UNSTABLE before arming."""
+    from groundctl.mission.schema import load_mission
+    from groundctl.mission.vehicle_model import load_vehicle_model
+
+    root = Path(__file__).resolve().parents[2] / "missions"
+    vehicle = load_vehicle_model(root / "vehicles" / "px4-sih.toml")
+    config = load_mission(root / "circle-telemetry.toml").config_for("ladrc")
+    found = []
+    for pose_rate in (98.25, 99.75, 100.0, 101.0):
+        path = MeasurementPath(pose_rate, 0.01, differentiated=False)
+        plant = Plant(vehicle.known_model(), vehicle.attitude_loop, 100.0, path, None)
+        (m,) = check("ladrc", config, plant, ["vertical"]).axes
+        assert m.stable, pose_rate
+        found.append((m.phase_margin_deg, m.gain_margin_db))
+    margins_deg, margins_db = np.array(found).T
+    assert np.ptp(margins_deg) < 1.0 and np.ptp(margins_db) < 0.5
 
 
 def test_commanded_input_loses_the_margin_the_realised_input_keeps():

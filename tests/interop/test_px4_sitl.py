@@ -74,8 +74,8 @@ def test_every_controller_flies_on_px4s_own_position(lab, tmp_path, controller):
     """``--position-source telemetry`` in the mocap lab: groundctl forwards the mocap and
     flies on PX4's LOCAL_POSITION_NED (EKF2 fusing that vision, 100 Hz), the mocap only
     logged beside it; scored on the pose flown, like every flight, and against mocap.
-    missions/circle-telemetry.toml: circle.toml with cfo-mcpcc's vertical observer at the
-    margin this path leaves."""
+    missions/circle-telemetry.toml: circle.toml with the 0.10 m bar of a flight on an
+    estimate."""
     mission = ROOT / "missions" / "circle-telemetry.toml"
     done = flights(lab, tmp_path, controller, "circle, telemetry", pose_source="telemetry",
                    mission=mission)  # fmt: skip
