@@ -89,9 +89,10 @@ def _bench(args: argparse.Namespace) -> int:
             else:
                 result = f"roll MAE {run.roll_mae_deg:.3f}°"
             bar = "#" * round(20 * done / total)
+            reading = "" if run.observer_input == "none" else f", {run.observer_input}"
             print(
-                f"  [{bar:<20}] {done}/{total} {run.scenario} {run.controller} "
-                f"({run.gains}, seed {run.seed}): {result}",
+                f"  [{bar:<20}] {done}/{total} {run.scenario} {run.label or run.controller} "
+                f"({run.gains}{reading}, seed {run.seed}): {result}",
                 file=sys.stderr,
                 flush=True,
             )

@@ -24,7 +24,7 @@ from groundctl.control.jit import compiled
 from groundctl.control.outer import OuterLoopController
 from groundctl.control.registry import controller_spec
 from groundctl.control.rotations import quat_from_euler, quat_multiply
-from groundctl.control.thrust import body_z_horizontal
+from groundctl.control.thrust import body_z_horizontal, realised_virtual_control
 from groundctl.control.types import (
     AttitudeThrustSetpoint,
     ConfigError,
@@ -218,6 +218,9 @@ class SimulationConfig:
     """Start in hover (rotors at hover speed) instead of landed."""
     translation_locked: bool = False
     """On a stand: translation fixed, attitude free (the wind-tunnel experiment)."""
+    stand_pivot: tuple[float, float, float] | None = None
+    """The point the stand holds (FRD, m, from the body origin): the vehicle turns about
+    it, and its weight makes a moment. ``None``: the CoG (no gravity moment)."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -239,6 +242,8 @@ class SimulationConfig:
         for t, _ in self.events:
             if not (math.isfinite(t) and t >= 0.0):
                 raise ConfigError(f"event times must be finite and >= 0 s, got {t!r}")
+        if self.stand_pivot is not None and not self.translation_locked:
+            raise ConfigError("stand_pivot needs translation_locked (the vehicle on its stand)")
 
 
 @dataclass(frozen=True)
@@ -252,7 +257,9 @@ class SimulationLog:
     rad/s², the truth over the step ending at that row), mixer saturation flags.
     Outer-loop rows (``t_outer``): reference position, sent setpoint (roll, pitch, yaw,
     thrust), ``f_hat_velocity`` and ``f_true_velocity`` (eq. 6's lumped disturbance,
-    m/s², the truth over the tick ending at that row, NaN on the first).
+    m/s², the truth over the tick ending at that row, NaN on the first, with ``b u`` the
+    commanded virtual control) and ``f_true_velocity_realised`` (the same with ``u``
+    realised along the true attitude at the tick: the observers' two readings).
     """
 
     t: Vec
@@ -278,6 +285,7 @@ class SimulationLog:
     setpoint: Vec
     f_hat_velocity: Vec
     f_true_velocity: Vec
+    f_true_velocity_realised: Vec
     max_impact_speed: float
 
     @classmethod
@@ -307,6 +315,7 @@ class SimulationLog:
             setpoint=outer["setpoint"],
             f_hat_velocity=outer["f_hat"],
             f_true_velocity=outer["f_true"],
+            f_true_velocity_realised=outer["f_true_realised"],
             max_impact_speed=impact,
         )
 
@@ -378,6 +387,14 @@ def _known_accel(model: KnownModel, sp: AttitudeThrustSetpoint) -> Vec:
     return result
 
 
+def _realised_accel(model: KnownModel, sp: AttitudeThrustSetpoint, attitude: Vec) -> Vec:
+    """``f_k + b u`` of eq. (6) with ``u`` realised along ``attitude`` (eq. 3 on the
+    vehicle's attitude times the commanded thrust), as the realised observer input."""
+    u = realised_virtual_control(model, sp.thrust, attitude)
+    result: Vec = model.known_accel + model.input_gain * u
+    return result
+
+
 class Simulation:
     """A vehicle on a simulated clock. Drive it with :meth:`advance` (a setpoint for a
     while) or :meth:`fly` (an outer-loop controller on a trajectory)."""
@@ -429,7 +446,10 @@ class Simulation:
     def _build_airframe(self) -> Airframe:
         rigid = tuple(p for p in self.payloads.values() if isinstance(p, RigidPayload))
         slung = next((p for p in self.payloads.values() if isinstance(p, SlungPayload)), None)
-        return airframe(self.vehicle, rigid, slung, self.efficiency, self.config.translation_locked)
+        cfg = self.config
+        return airframe(
+            self.vehicle, rigid, slung, self.efficiency, cfg.translation_locked, cfg.stand_pivot
+        )
 
     def _place(self, origin: Vec, yaw: float) -> None:
         x = self.x
@@ -444,9 +464,12 @@ class Simulation:
         if af.load_mass > 0.0:
             rot = body._rotation(self.x[body.QUAT : body.QUAT + 4])
             anchor = self.x[body.POS : body.POS + 3] + rot @ (af.load_attach - af.cog)
-            self.x[body.LOAD_POS : body.LOAD_POS + 3] = anchor + np.array(
-                [0.0, 0.0, af.load_length]
-            )
+            slung = next(p for p in self.payloads.values() if isinstance(p, SlungPayload))
+            right = np.array([rot[0, 1], rot[1, 1], 0.0])  # the body's right, levelled
+            right /= max(float(np.linalg.norm(right)), 1e-9)
+            a = slung.release_angle
+            down = math.sin(a) * right + np.array([0.0, 0.0, math.cos(a)])
+            self.x[body.LOAD_POS : body.LOAD_POS + 3] = anchor + af.load_length * down
             self.x[body.LOAD_VEL : body.LOAD_VEL + 3] = self.origin_velocity()
 
     def _rebuild(self) -> None:
@@ -626,6 +649,7 @@ class Simulation:
             "setpoint": np.empty((0, 4)),
             "f_hat": np.empty((0, 3)),
             "f_true": np.empty((0, 3)),
+            "f_true_realised": np.empty((0, 3)),
         }
         return SimulationLog.from_rows(rows, outer or empty, self.max_impact)
 
@@ -666,10 +690,11 @@ class Simulation:
             "setpoint": np.empty((ticks, 4)),
             "f_hat": np.empty((ticks, 3)),
             "f_true": np.full((ticks, 3), np.nan),
+            "f_true_realised": np.full((ticks, 3), np.nan),
         }
         sampler = None if measurement is None else _MocapSampler(measurement, self)
         controller.reset(self.state(), reference_at(self.time))
-        previous: tuple[Vec, Vec] | None = None
+        previous: tuple[Vec, Vec, Vec] | None = None
         inner_dt = 1.0 / self.config.inner.rate_hz
         steps = round(ticks_per)
         pending = sorted(actions, key=lambda a: a[0])
@@ -685,9 +710,14 @@ class Simulation:
             sp = output.setpoint
             setpoint = Setpoint.from_euler(sp.roll, sp.pitch, sp.yaw, sp.thrust)
             if previous is not None:
-                velocity, known = previous
+                velocity, known, realised = previous
                 out["f_true"][k] = (truth.velocity - velocity) / dt - known
-            previous = (truth.velocity, _known_accel(self.model, sp))
+                out["f_true_realised"][k] = (truth.velocity - velocity) / dt - realised
+            previous = (
+                truth.velocity,
+                _known_accel(self.model, sp),
+                _realised_accel(self.model, sp, truth.attitude),
+            )
             out["t"][k] = self.time
             out["reference"][k] = reference.position
             out["setpoint"][k] = (sp.roll, sp.pitch, sp.yaw, sp.thrust)

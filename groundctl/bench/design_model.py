@@ -7,6 +7,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -54,10 +55,12 @@ def fly_design_model(
     disturbance: Disturbance,
     reference_at: Callable[[float], Reference],
     model: KnownModel = STANDARD_VEHICLE,
+    config: Any = None,
 ) -> DesignModelFlight:
-    """Fly controller ``name`` at its registered rate for ``duration`` seconds."""
+    """Fly controller ``name`` (its published ``config`` unless given) at its registered
+    rate for ``duration`` seconds."""
     dt = 1.0 / controller_spec(name).rate_hz
-    controller = make_controller(name, model)
+    controller = make_controller(name, model, config=config)
     start = reference_at(0.0)
     plant = TranslationalPlant(model, disturbance, position=start.position.copy())
     controller.reset(plant.state(), start)

@@ -3,13 +3,17 @@ experiments in the lockstep sim, same seeds for all, seen through the loopback p
 mocap (noise, latency, velocity filter) and setpoint transport delay, so a figure here
 means what the same flight under ``groundctl fly --sim`` would.
 
-Each controller flies twice: with the ``published`` settings (Tables 2–4, PX4's
-defaults) and with the scenario file's ``mission`` gains (documented per controller in
-the file). Both are reported.
+Each controller flies with the ``published`` settings (Tables 2–4, PX4's defaults) —
+an observer-bearing one under both readings of its observer's known input, the
+``commanded`` virtual control (the paper's eq. 20) and the one ``realised`` along the
+measured attitude — and with the scenario file's ``mission`` gains (documented per
+controller in the file). All are reported, and each observer is scored against the
+lumped disturbance of its own reading.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,7 +22,13 @@ from typing import Any
 import numpy as np
 
 from groundctl.bench.scenarios import INNER_LOOP_OF, Scenario
-from groundctl.control.registry import controller_spec, make_config, make_controller
+from groundctl.control.registry import (
+    CONTROLLERS,
+    controller_spec,
+    make_config,
+    make_controller,
+    variant_label,
+)
 from groundctl.control.types import ConfigError, G, Vec
 from groundctl.logs.metrics import tracking_metrics
 from groundctl.mission.schema import GuardLimits
@@ -34,6 +44,15 @@ TRANSPORT_DELAY = 0.01
 (~1 ms) plus half of sim-bridge's 10 ms setpoint tick."""
 GAIN_SETS = ("published", "mission")
 """The default sets; ``tuned`` (the bounded search of ``tuning.py``) is added by ``make bench``."""
+OBSERVER_READINGS = ("commanded", "realised")
+"""The published gains are flown under both readings of the observer input."""
+VARIANTS: dict[str, dict[str, Any]] = {
+    "ladrc": {"velocity_feedforward": True},
+    "nlmpc": {"offset_free": True, "reference_acceleration": True},
+    "px4-pid": {"reference_acceleration": True},
+}
+"""Flown beside the literal controllers at the published gains, each labelled with what
+it adds (the helpers an earlier bench gave NLMPC and PX4-PID without saying so)."""
 
 
 @dataclass(frozen=True)
@@ -47,18 +66,29 @@ class BenchRun:
     lost_control: bool
     reason: str
     duration_s: float
+    observer_input: str = "none"
+    """``commanded`` or ``realised`` (the observer's known input), ``none`` without one."""
+    label: str = ""
+    """The controller's name, or ``name + what it adds`` for a variant."""
     rmse_m: float = math.nan
+    rmse_axes_m: list[float] = field(default_factory=lambda: [math.nan] * 3)
     mae_m: list[float] = field(default_factory=lambda: [math.nan] * 3)
     max_err_m: list[float] = field(default_factory=lambda: [math.nan] * 3)
     f_hat_rms_error: list[float] | None = None
     """RMS of f̂ − f_true per axis over the window (m/s², or rad/s² for inner loops)."""
+    f_true_variation: list[float] | None = None
+    """Standard deviation of f_true per axis over the window: the part an observer has
+    to follow (inner loops, whose lumped disturbances are in each loop's own units)."""
     roll_mae_deg: float = math.nan
     loss_level: int | None = None
     levels_flown: list[int] = field(default_factory=list)
+    level_moments: list[tuple[float, float]] = field(default_factory=list)
+    """Per tunnel level flown: mean and rms (N·m) of the lumped pitch disturbance."""
     paper: dict[str, Any] = field(default_factory=dict)
     """The paper's figures for this controller, if it reports any."""
     trace: dict[str, Vec] | None = field(default=None, repr=False, compare=False)
-    """Outer-tick time series for plots (not part of the JSON report)."""
+    """Time series (not part of the JSON report): outer ticks for the plots; the scored
+    window's f̂ and f_true for payload-roll."""
 
     def report(self) -> dict[str, Any]:
         """The JSON record (DESIGN 7)."""
@@ -98,6 +128,12 @@ def _observer_error(f_hat: Vec, f_true: Vec, keep: Vec) -> list[float] | None:
     return [float(v) for v in np.sqrt(np.mean((estimate[ok] - truth[ok]) ** 2, axis=0))]
 
 
+def _variation(f_true: Vec, keep: Vec) -> list[float] | None:
+    truth = f_true[keep]
+    truth = truth[np.all(np.isfinite(truth), axis=1)]
+    return [float(v) for v in np.std(truth, axis=0)] if len(truth) else None
+
+
 def _schedule(scenario: Scenario) -> list[tuple[float, Callable[[Simulation], None]]]:
     """The mission's disturbances as sim actions, through the same SIM_* parameter
     mapping sim-bridge applies when groundctl sets them on the wire."""
@@ -121,15 +157,24 @@ def run_outer(
     seed: int,
     truncate: float | None = None,
     overrides: dict[str, Any] | None = None,
+    observer: str | None = None,
+    variant: dict[str, Any] | None = None,
 ) -> BenchRun:
     """Fly ``name`` through an outer scenario with the ``gains`` set: ``published``,
-    ``mission`` (the file's), or ``tuned`` (``overrides`` from the bounded search)."""
+    ``mission`` (the file's), or ``tuned`` (``overrides`` from the bounded search);
+    ``observer`` reads the observer input so instead of as the set says; ``variant``
+    switches on additions of :data:`~groundctl.control.registry.ADDITIONS`."""
     mission = scenario.mission
     vehicle = load_vehicle(mission.vehicle)
     if gains == "mission":
         config = mission.config_for(name)
     else:
         config = make_config(name, overrides if gains == "tuned" else None)
+    if observer is not None:
+        config = dataclasses.replace(config, observer_input=observer)
+    if variant:
+        config = dataclasses.replace(config, **variant)
+    reading = observer_reading(config)
     rate = mission.rate_hz or controller_spec(name).rate_hz
     controller = make_controller(name, vehicle.known_model(), 1.0 / rate, config)
     mission.check_reference()
@@ -146,18 +191,25 @@ def run_outer(
     metrics = tracking_metrics(log.t_outer, log.position[rows], log.reference, window)
     keep = (log.t_outer >= window[0]) & (log.t_outer <= window[1])
     reason = lost_control(log, mission.guard, window)
+    f_true = log.f_true_velocity_realised if reading == "realised" else log.f_true_velocity
     trace = {
         "t": log.t_outer, "position": log.position[rows], "reference": log.reference,
-        "f_hat": log.f_hat_velocity, "f_true": log.f_true_velocity,
+        "f_hat": log.f_hat_velocity, "f_true": f_true,
     }  # fmt: skip
+    error = (log.position[rows] - log.reference)[keep]
+    per_axis = np.sqrt(np.mean(error**2, axis=0)) if len(error) else np.full(3, math.nan)
     return BenchRun(
         scenario.name, name, gains, seed, reason is not None, reason or "completed",
         float(metrics["duration_s"]),  # type: ignore[arg-type]
+        observer_input=reading,
+        label=variant_label(name, config),
         rmse_m=float(metrics["rmse_m"]),  # type: ignore[arg-type]
+        rmse_axes_m=[float(v) for v in per_axis],
         mae_m=list(metrics["mae_m"]),  # type: ignore[call-overload]
         max_err_m=list(metrics["max_err_m"]),  # type: ignore[call-overload]
-        f_hat_rms_error=_observer_error(log.f_hat_velocity, log.f_true_velocity, keep),
-        paper={k: v[name] for k, v in scenario.paper.items() if name in v}, trace=trace,
+        f_hat_rms_error=_observer_error(log.f_hat_velocity, f_true, keep),
+        paper={} if variant else {k: v[name] for k, v in scenario.paper.items() if name in v},
+        trace=trace,
     )  # fmt: skip
 
 
@@ -167,6 +219,7 @@ def _stand(scenario: Scenario, name: str, seed: int, **config: Any) -> Simulatio
         SimulationConfig(
             vehicle=vehicle,
             translation_locked=True,
+            stand_pivot=scenario.options.get("stand_pivot"),
             initial_position=(0.0, 0.0, -1.0),
             inner=InnerLoopConfig(kind=INNER_LOOP_OF[name]),
             seed=seed,
@@ -183,16 +236,21 @@ def run_inner(scenario: Scenario, name: str, seed: int, truncate: float | None =
     paper = {k: v[name] for k, v in scenario.paper.items() if name in v}
     if scenario.metric == "roll_mae":
         mass, length = opts["side_payload"]
-        payload = SlungPayload(mass, length, midpoint_of_motors_1_4(vehicle))
+        release = math.radians(opts["payload_release_deg"])
+        payload = SlungPayload(mass, length, midpoint_of_motors_1_4(vehicle), release_angle=release)
         sim = _stand(scenario, name, seed, payloads=(("side", payload),))
         thrust = (vehicle.mass + mass) * G / vehicle.max_thrust
         amplitude, period = math.radians(opts["roll_amplitude_deg"]), opts["roll_period_s"]
+        # The reference at the inner loop's own rate, as an onboard generator makes it: a
+        # staircase at a slower rate would put its steps, through HOD3 and the motors'
+        # lag, into the lumped disturbance at that rate, the same for every observer.
+        step = 1.0 / sim.config.inner.rate_hz
         commanded = []
-        for k in range(round(duration * 100)):
-            roll = amplitude * math.sin(2 * math.pi * k * 0.01 / period)
+        for k in range(round(duration / step)):
+            roll = amplitude * math.sin(2 * math.pi * k * step / period)
             sim.send(Setpoint.from_euler(roll, 0.0, 0.0, thrust))
             start = sim.time
-            sim.advance(0.01)
+            sim.advance(step)
             commanded.append((start, sim.time, roll))
         log = sim.log()
         starts = np.array([c[0] for c in commanded])
@@ -206,13 +264,22 @@ def run_inner(scenario: Scenario, name: str, seed: int, truncate: float | None =
             scenario.name, name, "published", seed, lost, "lost attitude" if lost else "completed",
             duration, roll_mae_deg=float(np.mean(error)),
             f_hat_rms_error=_observer_error(log.f_hat_attitude, log.f_true_attitude, keep),
+            f_true_variation=_variation(log.f_true_attitude, keep),
             paper=paper,
+            trace={"t": log.t[keep], "f_hat": log.f_hat_attitude[keep],
+                   "f_true": log.f_true_attitude[keep]},
         )  # fmt: skip
-    flown, loss = [], None
+    flown, loss, moments = [], None, []
     for level in opts["tunnel_levels"]:
-        sim = _stand(scenario, name, seed, wind=(WindTunnel.at_level(level),))
+        tunnel = WindTunnel.at_level(level)
+        wind: tuple[Any, ...] = (tunnel,)
+        if opts["tunnel_turbulence"] is not None:
+            intensity, scale = opts["tunnel_turbulence"]
+            wind += (tunnel.turbulence(intensity, scale, seed),)
+        sim = _stand(scenario, name, seed, wind=wind)
         log = sim.hold(duration, Setpoint.from_euler(0.0, 0.0, 0.0, vehicle.hover_throttle))
         flown.append(level)
+        moments.append(_pitch_disturbance(log, sim.airframe.inertia[1, 1]))
         tilt = np.degrees(np.abs(log.euler[:, :2]))
         if not np.all(np.isfinite(tilt)) or tilt.max() > opts["lost_tilt_deg"]:
             loss = level
@@ -220,8 +287,19 @@ def run_inner(scenario: Scenario, name: str, seed: int, truncate: float | None =
     return BenchRun(
         scenario.name, name, "published", seed, loss is not None,
         f"lost control at level {loss}" if loss else f"held every level to {flown[-1]}",
-        duration * len(flown), loss_level=loss, levels_flown=flown, paper=paper,
+        duration * len(flown), loss_level=loss, levels_flown=flown, level_moments=moments,
+        paper=paper,
     )  # fmt: skip
+
+
+def _pitch_disturbance(log: SimulationLog, inertia: float) -> tuple[float, float]:
+    """Mean and rms about it (N·m) of the pitch moment eq. (7)'s lumped disturbance
+    stands for (``f_true`` × the stand's inertia about the pivot), past the first second."""
+    f = log.f_true_attitude[log.t > 1.0, 1]
+    f = f[np.isfinite(f)]
+    if not len(f):
+        return math.nan, math.nan
+    return float(np.mean(f) * inertia), float(np.std(f) * inertia)
 
 
 def run_bench(
@@ -240,22 +318,41 @@ def run_bench(
         raise ConfigError(f"unknown gain set(s) {sorted(unknown)}: published, mission, tuned")
     if "tuned" in gain_sets and tuned is None:
         raise ConfigError("the tuned gain set needs the bounded search's results")
-    plan: list[tuple[Scenario, str, str, int]] = []
+    Flight = tuple[Scenario, str, str, str | None, dict[str, Any] | None, int]
+    plan: list[Flight] = []
     for scenario in scenarios:
         names = [c for c in (controllers or scenario.controllers()) if c in scenario.controllers()]
         sets = ("published",) if scenario.kind == "inner" else gain_sets
-        plan += [(scenario, n, g, s) for n in names for g in sets for s in range(seeds)]
+        for n in names:
+            for g in sets:
+                readings: tuple[str | None, ...] = (None,)
+                variants: list[dict[str, Any] | None] = [None]
+                if scenario.kind == "outer" and g == "published":
+                    if observer_reading(make_config(n)) != "none":
+                        readings = OBSERVER_READINGS
+                    if n in VARIANTS:
+                        variants.append(VARIANTS[n])
+                plan += [(scenario, n, g, o, v, s) for v in variants for o in readings
+                         for s in range(seeds)]  # fmt: skip
     runs = []
-    for i, (scenario, name, gains, seed) in enumerate(plan):
+    for i, (scenario, name, gains, observer, variant, seed) in enumerate(plan):
         if scenario.kind == "inner":
             run = run_inner(scenario, name, seed, truncate)
         else:
             overrides = (tuned or {}).get(name) if gains == "tuned" else None
-            run = run_outer(scenario, name, gains, seed, truncate, overrides)
+            run = run_outer(scenario, name, gains, seed, truncate, overrides, observer, variant)
         runs.append(run)
         if progress is not None:
             progress(i + 1, len(plan), run)
     return runs
+
+
+def observer_reading(config: Any) -> str:
+    """How ``config``'s observer reads its known input, ``none`` without an observer
+    (PX4-PID; NLMPC unless offset-free)."""
+    if not getattr(config, "offset_free", True):
+        return "none"
+    return str(getattr(config, "observer_input", "none"))
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
@@ -277,48 +374,177 @@ def _mean(runs: list[BenchRun], key: str) -> Any:
     return float(np.mean(values))
 
 
+Groups = dict[tuple[str, str, str], list[BenchRun]]
+"""Runs by (controller or variant label, gain set, observer reading), over seeds."""
+PAPER_CONTROLLER = "cfo-mcpcc"
+"""The controller whose claim the tables test: ≈ 0.55 × the best other's error."""
+REPRODUCED_WITHIN = 1.5
+"""A ratio to the best baseline counts as the paper's if it is at most this × the paper's."""
+
+
+def reference_speed(scenario: Scenario) -> float:
+    """The fastest the scenario's reference moves, m/s (sampled every 10 ms)."""
+    trajectory = scenario.mission.trajectory()
+    times = np.arange(0.0, trajectory.duration, 0.01)
+    return max(float(np.linalg.norm(trajectory.at(float(t)).velocity)) for t in times)
+
+
+def _score(scenario: Scenario, group: list[BenchRun]) -> float:
+    """The figure a row is ranked on: RMSE (``rmse``) or the 3-D norm of the MAE (``hover``)."""
+    if scenario.metric == "rmse":
+        return float(_mean(group, "rmse_m"))
+    return float(np.linalg.norm(_mean(group, "mae_m")))
+
+
+def _paper_score(scenario: Scenario, paper: dict[str, Any]) -> float | None:
+    if scenario.metric == "rmse":
+        return paper.get("rmse_m")
+    mae = paper.get("mae_m")
+    return float(np.linalg.norm(mae)) if mae else None
+
+
+def _label(gains: str, reading: str) -> str:
+    return gains if reading == "none" else f"{gains} ({reading})"
+
+
+def verdict(scenario: Scenario, groups: Groups) -> list[str]:
+    """Per gain set and reading of ``cfo-mcpcc``: its error over the best baseline's of the
+    same gain set beside the paper's ratio — reproduced (at most ``REPRODUCED_WITHIN`` ×
+    the paper's ratio, or better), not reproduced (it loses control, or leads by less
+    than claimed), or reversed (a baseline does better)."""
+    paper = {
+        name: score
+        for name in CONTROLLERS
+        if (score := _paper_score(scenario, {k: v[name] for k, v in scenario.paper.items()
+                                             if name in v})) is not None
+    }  # fmt: skip
+    others = [v for k, v in paper.items() if k != PAPER_CONTROLLER]
+    claim = paper[PAPER_CONTROLLER] / min(others) if PAPER_CONTROLLER in paper and others else None
+    claimed = f"paper {claim:.2f}" if claim is not None else "the paper gives no ratio"
+    lines = []
+    for (name, gains, reading), group in groups.items():
+        if name != PAPER_CONTROLLER:
+            continue
+        label = _label(gains, reading)
+        lost = [r for r in group if r.lost_control]
+        if lost:
+            lines.append(f"- {label}: **not reproduced** — {name} lost control "
+                         f"({lost[0].reason}).")  # fmt: skip
+            continue
+        score = _score(scenario, group)
+        rivals = _rivals(scenario, groups, gains)
+        literal = [(v, n) for v, n in rivals if " + " not in n]
+        if not literal:
+            lines.append(f"- {label}: no literal baseline kept control.")
+            continue
+        best, rival = min(literal)
+        ratio = score / best
+        if ratio > 1.0:
+            outcome = "reversed"
+        elif claim is None or ratio <= REPRODUCED_WITHIN * claim:
+            outcome = "reproduced"
+        else:
+            outcome = "not reproduced"
+        line = (f"- {label}: **{outcome}** — {ratio:.2f} × the best baseline ({rival}, "
+                f"{best:.4f} m; {claimed})")  # fmt: skip
+        better = [(v, n) for v, n in rivals if " + " in n and v < score]
+        if better:
+            v, n = min(better)
+            line += f"; a labelled variant does better: {n}, {v:.4f} m"
+        lines.append(line + ".")
+    return lines
+
+
+def _rivals(scenario: Scenario, groups: Groups, gains: str) -> list[tuple[float, str]]:
+    """Every other controller's (and variant's) best score with ``gains``, over its
+    readings, among those that kept control in every seed."""
+    best: dict[str, float] = {}
+    for (n, gs, _reading), g in groups.items():
+        if n != PAPER_CONTROLLER and gs == gains and not any(r.lost_control for r in g):
+            best[n] = min(best.get(n, math.inf), _score(scenario, g))
+    return [(v, n) for n, v in best.items()]
+
+
 def format_tables(scenarios: list[Scenario], runs: list[BenchRun]) -> str:
-    """One paper-style table per scenario: ours beside the paper's, per gain set (means
-    over seeds; a controller that lost control in any seed says so)."""
+    """One paper-style table per scenario: ours beside the paper's, per gain set and
+    observer reading (means over seeds; a controller that lost control in any seed says
+    so); outer tables also give each row's error over the best baseline's and a verdict
+    on the paper's claim."""
     out = []
     for scenario in scenarios:
         mine = [r for r in runs if r.scenario == scenario.name]
         if not mine:
             continue
-        out.append(f"## {scenario.name}: {scenario.mission.description}")
-        by_key: dict[tuple[str, str], list[BenchRun]] = {}
+        groups: Groups = {}
         for r in mine:
-            by_key.setdefault((r.controller, r.gains), []).append(r)
-        if scenario.metric in ("rmse", "hover"):
-            label = "RMSE m" if scenario.metric == "rmse" else "max |e| x, y, z m / MAE x, y, z m"
-            out.append(f"| controller | gains | {label} | paper | f̂ RMS error x, y, z m/s² | |")
-            out.append("|---|---|---|---|---|---|")
+            groups.setdefault((r.label or r.controller, r.gains, r.observer_input), []).append(r)
+        if scenario.kind == "outer":
+            out += _outer_table(scenario, groups)
         else:
-            label = "roll MAE °" if scenario.metric == "roll_mae" else "loses control at level"
-            out.append(f"| inner loop | {label} | paper | f̂ RMS error r, p, y rad/s² | |")
-            out.append("|---|---|---|---|---|")
-        for (name, gains), group in by_key.items():
-            lost = [r for r in group if r.lost_control]
-            verdict = f"LOST ({lost[0].reason})" if lost else ""
-            f_hat = _fmt(_mean(group, "f_hat_rms_error")) if group[0].f_hat_rms_error else "—"
-            paper = group[0].paper
-            if scenario.metric == "rmse":
-                ours, theirs = _fmt(_mean(group, "rmse_m")), _fmt(paper.get("rmse_m"))
-            elif scenario.metric == "hover":
-                ours = f"{_fmt(_mean(group, 'max_err_m'))} / {_fmt(_mean(group, 'mae_m'))}"
-                theirs = f"{_fmt(paper.get('max_error_m'))} / {_fmt(paper.get('mae_m'))}"
-            elif scenario.metric == "roll_mae":
-                ours, theirs = (
-                    _fmt(_mean(group, "roll_mae_deg"), 3),
-                    _fmt(paper.get("roll_mae_deg")),
-                )
-            else:
-                level = group[0].loss_level
-                ours = str(level) if level else f"none up to {group[0].levels_flown[-1]}"
-                theirs, verdict = _fmt(paper.get("loss_level")), ""
-            if scenario.kind == "inner":
-                out.append(f"| {name} | {ours} | {theirs} | {f_hat} | {verdict} |")
-            else:
-                out.append(f"| {name} | {gains} | {ours} | {theirs} | {f_hat} | {verdict} |")
+            out += _inner_table(scenario, groups)
         out.append("")
     return "\n".join(out)
+
+
+def _outer_table(scenario: Scenario, groups: Groups) -> list[str]:
+    speed = reference_speed(scenario)
+    out = [f"## {scenario.name}: {scenario.mission.description} (reference up to {speed:.2f} m/s)"]
+    hover = "max |e| x, y, z m / MAE x, y, z m"
+    label = "RMSE m (x, y, z)" if scenario.metric == "rmse" else hover
+    ranked = "RMSE" if scenario.metric == "rmse" else "‖MAE‖"
+    out.append(f"| controller | gains | observer input | {label} | paper | {ranked} / best "
+               "literal baseline | f̂ RMS error x, y, z m/s² | |")  # fmt: skip
+    out.append("|---|---|---|---|---|---|---|---|")
+    best: dict[str, float] = {}
+    for gains in {gs for _n, gs, _r in groups}:
+        literal = [v for v, n in _rivals(scenario, groups, gains) if " + " not in n]
+        if literal:
+            best[gains] = min(literal)
+    for (name, gains, reading), group in groups.items():
+        lost = [r for r in group if r.lost_control]
+        note = f"LOST ({lost[0].reason})" if lost else ""
+        f_hat = _fmt(_mean(group, "f_hat_rms_error")) if group[0].f_hat_rms_error else "—"
+        paper = group[0].paper
+        if scenario.metric == "rmse":
+            ours = f"{_fmt(_mean(group, 'rmse_m'))} ({_fmt(_mean(group, 'rmse_axes_m'))})"
+            theirs = _fmt(paper.get("rmse_m"))
+        else:
+            ours = f"{_fmt(_mean(group, 'max_err_m'))} / {_fmt(_mean(group, 'mae_m'))}"
+            theirs = f"{_fmt(paper.get('max_error_m'))} / {_fmt(paper.get('mae_m'))}"
+        ratio = "—" if lost or gains not in best else f"{_score(scenario, group) / best[gains]:.2f}"
+        out.append(f"| {name} | {gains} | {reading} | {ours} | {theirs} | {ratio} | {f_hat} "
+                   f"| {note} |")  # fmt: skip
+    out += ["", f"Verdict on the paper's claim ({PAPER_CONTROLLER} against the best literal "
+            "baseline of the same gain set; a row named `controller + …` is a variant given "
+            "what the paper does not give it):", *verdict(scenario, groups)]  # fmt: skip
+    return out
+
+
+def _inner_table(scenario: Scenario, groups: Groups) -> list[str]:
+    out = [f"## {scenario.name}: {scenario.mission.description}"]
+    tunnel = scenario.metric == "loss_level"
+    label = "loses control at level" if tunnel else "roll MAE °"
+    extra = (" lumped pitch disturbance per level, mean / rms N·m |" if tunnel
+             else " roll f̂ error / f_true's rms |")  # fmt: skip
+    out.append(f"| inner loop | {label} | paper | f̂ RMS error r, p, y rad/s² |{extra} |")
+    out.append("|---|---|---|---|---|---|")
+    for (name, _gains, _reading), group in groups.items():
+        lost = [r for r in group if r.lost_control]
+        note = f"LOST ({lost[0].reason})" if lost else ""
+        f_hat = _fmt(_mean(group, "f_hat_rms_error")) if group[0].f_hat_rms_error else "—"
+        paper = group[0].paper
+        moments = ""
+        if not tunnel:
+            ours, theirs = _fmt(_mean(group, "roll_mae_deg"), 3), _fmt(paper.get("roll_mae_deg"))
+            errors, variation = group[0].f_hat_rms_error, group[0].f_true_variation
+            relative = errors[0] / variation[0] if errors and variation else None
+            moments = f" {_fmt(relative, 3)} |"
+        else:
+            level = group[0].loss_level
+            ours = str(level) if level else f"none up to {group[0].levels_flown[-1]}"
+            theirs, note = _fmt(paper.get("loss_level")), ""
+            per_level = zip(group[0].levels_flown, group[0].level_moments, strict=True)
+            moments = " " + "; ".join(f"{lv}: {m:.4f} / {r:.4f}" for lv, (m, r) in per_level)
+            moments += " |"
+        out.append(f"| {name} | {ours} | {theirs} | {f_hat} |{moments} {note} |")
+    return out

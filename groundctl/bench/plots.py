@@ -25,7 +25,7 @@ def plot_scenarios(
     written = []
     for scenario in scenarios:
         mine = [r for r in runs if r.scenario == scenario.name and r.trace is not None]
-        if not mine:
+        if not mine or scenario.kind != "outer":
             continue
         sets = {r.gains for r in mine}
         gains = next(g for g in ("tuned", "mission", "published") if g in sets)
@@ -36,7 +36,8 @@ def plot_scenarios(
         for i, run in enumerate(chosen):
             trace = run.trace
             assert trace is not None
-            label = f"{run.controller}{' (lost)' if run.lost_control else ''}"
+            reading = f" ({run.observer_input})" if gains == "published" else ""
+            label = f"{run.label or run.controller}{reading}{' (lost)' if run.lost_control else ''}"
             p = trace["position"]
             top.plot(p[:, 1], p[:, 0], color=f"C{i}", lw=0.9, label=label)
             e = np.linalg.norm(p - trace["reference"], axis=1)

@@ -21,9 +21,27 @@ def write_markdown(path: Path, argv: list[str], sections: list[str], plots: list
         "Every outer-loop scenario is flown in the lockstep sim (1 kHz physics, 500 Hz CFO "
         "inner loop) through the loopback path's mocap (120 Hz, 0.3 mm noise, 5 ms latency, "
         "groundctl's velocity filter) and a 10 ms setpoint transport delay, same seed for "
-        "every controller. `published`: Tables 2–4 and PX4's defaults; `mission`: the "
-        "gains written (with reasons) in each scenario file; `tuned`: the bounded search "
-        "below, identical for all. `paper`: the figure the paper reports.",
+        "every controller. `published`: Tables 2–4 and PX4's defaults, flown under both "
+        "readings of the observer's known input — `commanded` (the virtual control sent, "
+        "the paper's eq. 20) and `realised` (eq. 3 on the measured attitude times the "
+        "commanded thrust); `mission`: the gains written (with reasons) in each scenario "
+        "file; `tuned`: the bounded search below, identical for all. `paper`: the figure "
+        "the paper reports. Each f̂ is scored against the sim's true lumped disturbance "
+        "under its own reading. Every controller is given the reference position and "
+        "velocity, as MCPCC is; a row named `controller + …` is a variant given more (the "
+        "reference's acceleration `a_d`, LADRC's `v_d` feed-forward, NLMPC's offset-free "
+        "LESO), flown beside the literal one at the published gains. `/ best literal "
+        "baseline`: the row's error over the best literal controller other than CFO-MCPCC "
+        "that kept control with the same gain set (the paper's claim is CFO-MCPCC ≈ 0.55 × "
+        "it); each outer table ends with a verdict: reproduced (at most 1.5 × the paper's "
+        "ratio), not reproduced (lost, or leads by less) or reversed (a baseline does "
+        "better), and names a variant that beats CFO-MCPCC.",
+        "",
+        "The inner-loop experiments put the vehicle on a stand that holds it 2 cm below "
+        "its CoG, so weight and drag make moments; the wind-tunnel vehicle's rotors sit "
+        "2 cm above its CoG (the H-forces' arm) in a section with 5 % turbulence; the "
+        "payload-roll load is let go 15° off the vertical and swings at √(g/L). Each value "
+        "is stated with its reason in the scenario file and was fixed before any run.",
         "",
     ]
     figures = [f"![{p.stem}]({os.path.relpath(p, path.parent)})" for p in plots]

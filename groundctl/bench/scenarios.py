@@ -40,8 +40,10 @@ class Scenario:
     paper: dict[str, dict[str, Any]]
     """Figure name → controller → the paper's value."""
     options: dict[str, Any] = field(default_factory=dict)
-    """Kind-specific settings: ``side_payload`` (kg, m), ``roll_amplitude_deg``,
-    ``roll_period_s``, ``settle_s``; ``tunnel_levels``, ``lost_tilt_deg``."""
+    """Kind-specific settings: ``side_payload`` (kg, m), ``payload_release_deg``,
+    ``roll_amplitude_deg``, ``roll_period_s``, ``settle_s``; ``tunnel_levels``,
+    ``tunnel_turbulence`` (intensity, integral scale m), ``lost_tilt_deg``; for both,
+    ``stand_pivot`` (FRD m from the body origin: the point the stand holds)."""
 
     def controllers(self) -> list[str]:
         """Controllers this scenario can compare."""
@@ -56,7 +58,10 @@ INNER_OPTIONS: dict[str, Any] = {
     "roll_period_s": 5.0,
     "settle_s": 2.0,
     "tunnel_levels": None,
+    "tunnel_turbulence": None,
     "lost_tilt_deg": 30.0,
+    "stand_pivot": None,
+    "payload_release_deg": 0.0,
 }
 
 
@@ -87,8 +92,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         for key, default in INNER_OPTIONS.items():
             if key not in spec:
                 options[key] = default
-            elif key == "side_payload":
+            elif key in ("side_payload", "tunnel_turbulence"):
                 options[key] = tuple(reader.vector("scenario", spec, key, 2))
+            elif key == "stand_pivot":
+                options[key] = tuple(reader.vector("scenario", spec, key, 3))
             elif key == "tunnel_levels":
                 levels = spec[key]
                 if not (isinstance(levels, list) and levels) or not all(
@@ -98,6 +105,12 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                 options[key] = tuple(levels)
             else:
                 options[key] = reader.number("scenario", spec, key)
+        turbulence = options["tunnel_turbulence"]
+        if turbulence is not None and not (0.0 <= turbulence[0] < 1.0 and turbulence[1] > 0.0):
+            raise reader.fail(f"must be [intensity in [0, 1), integral scale > 0 m], got "
+                              f"{list(turbulence)}", "tunnel_turbulence", "scenario")  # fmt: skip
+        if not abs(options["payload_release_deg"]) < 90.0:
+            raise reader.fail("must be within ±90°", "payload_release_deg", "scenario")
         if metric == "loss_level" and options["tunnel_levels"] is None:
             raise reader.fail("loss_level needs tunnel_levels", "metric", "scenario")
         if metric == "roll_mae" and options["side_payload"] is None:

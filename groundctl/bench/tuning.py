@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from groundctl.bench.scenarios import load_scenario
-from groundctl.control.registry import scaled_overrides
+from groundctl.control.registry import make_config, scaled_overrides
 from groundctl.control.types import ConfigError
 
 SCALES = (0.25, 0.5, 1.0, 2.0)
@@ -45,10 +45,10 @@ def tune(
     progress: Callable[[str], None] | None = None,
 ) -> TuneResult:
     """The best (s, o) for ``name`` on the tuning mission (see module docstring)."""
-    from groundctl.bench.paper import run_outer
+    from groundctl.bench.paper import observer_reading, run_outer
 
     scenario = load_scenario(TUNING_MISSION)
-    observers = (1.0,) if name == "px4-pid" else scales
+    observers = scales if observer_reading(make_config(name)) != "none" else (1.0,)
     grid: list[dict[str, Any]] = []
     best: tuple[float, float, float] | None = None
     for s in scales:

@@ -62,7 +62,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
             rate_hz=250.0,
         ),
         ControllerSpec(
-            "nlmpc", "input-bounded MPC, N = 10, offset-free", NLMPCConfig, NLMPCPositionController
+            "nlmpc", "input-bounded MPC, N = 10 (Table 3)", NLMPCConfig, NLMPCPositionController
         ),
         ControllerSpec(
             "px4-pid",
@@ -72,6 +72,21 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         ),
     )
 }
+
+
+ADDITIONS: dict[str, dict[str, str]] = {
+    "ladrc": {"velocity_feedforward": "v_d feed-forward"},
+    "nlmpc": {"offset_free": "offset-free LESO", "reference_acceleration": "a_d"},
+    "px4-pid": {"reference_acceleration": "a_d"},
+}
+"""Options that give a controller something the paper does not (every controller is
+given ``p_d`` and ``v_d``, as MCPCC is): each one set makes a labelled variant."""
+
+
+def variant_label(name: str, config: Any) -> str:
+    """``name``, or ``name + what it adds`` for a variant (:data:`ADDITIONS`)."""
+    added = [label for key, label in ADDITIONS.get(name, {}).items() if getattr(config, key)]
+    return " + ".join([name, *added])
 
 
 def controller_spec(name: str) -> ControllerSpec:

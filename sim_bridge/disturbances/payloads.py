@@ -42,10 +42,17 @@ class SlungPayload:
     length: float
     attach: Triple = (0.0, 0.0, 0.0)
     drag: float = 0.0
+    release_angle: float = 0.0
+    """rad off the vertical, towards the body's right (+y), where the load is let go
+    when it is hung: 0 hangs it still; otherwise it swings at √(g/L)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mass) and self.mass > 0.0):
             raise ConfigError(f"slung payload mass must be > 0 kg, got {self.mass!r}")
+        if not (math.isfinite(self.release_angle) and abs(self.release_angle) < math.pi / 2):
+            raise ConfigError(
+                f"slung payload release angle must be within ±90°, got {self.release_angle!r}"
+            )
         if not (math.isfinite(self.length) and self.length > 0.0):
             raise ConfigError(f"slung payload cable length must be > 0 m, got {self.length!r}")
         if not (math.isfinite(self.drag) and self.drag >= 0.0):
@@ -65,9 +72,12 @@ def airframe(
     slung: SlungPayload | None = None,
     efficiency: Vec | None = None,
     translation_locked: bool = False,
+    pivot: Triple | None = None,
 ) -> Airframe:
     """The kernels' view of ``vehicle`` with its payloads: total rigid mass, CoG and the
-    inertia about it (parallel-axis theorem), and the motor efficiencies (1 = healthy)."""
+    inertia about it (parallel-axis theorem), and the motor efficiencies (1 = healthy).
+    On a stand whose ``pivot`` (FRD, m, from the body origin) is not the CoG, the kernels'
+    point is the pivot and the inertia is about it."""
     masses = [vehicle.mass] + [p.mass for p in rigid]
     points = [np.zeros(3)] + [np.array(p.position, dtype=np.float64) for p in rigid]
     total = float(sum(masses))
@@ -77,6 +87,15 @@ def airframe(
     for p, r in zip(rigid, points[1:], strict=True):
         d = r - cog
         inertia = inertia + p.mass * (d @ d * np.eye(3) - np.outer(d, d))
+    gravity_arm = np.zeros(3)
+    if pivot is not None:
+        if not translation_locked:
+            raise ConfigError("a stand pivot needs the vehicle on the stand (translation locked)")
+        _finite3("stand pivot", pivot)
+        gravity_arm = cog - np.array(pivot, dtype=np.float64)
+        d = gravity_arm
+        inertia = inertia + total * (d @ d * np.eye(3) - np.outer(d, d))
+        cog = np.array(pivot, dtype=np.float64)
     eff = np.ones(4) if efficiency is None else np.array(efficiency, dtype=np.float64)
     if eff.shape != (4,) or np.any(~np.isfinite(eff)) or np.any(eff < 0) or np.any(eff > 1):
         raise ConfigError(f"motor efficiencies must be 4 values in [0, 1], got {eff.tolist()}")
@@ -103,4 +122,5 @@ def airframe(
         load_attach=np.zeros(3) if slung is None else np.array(slung.attach, dtype=np.float64),
         load_drag=0.0 if slung is None else slung.drag,
         translation_locked=translation_locked,
+        gravity_arm=gravity_arm,
     )

@@ -128,6 +128,11 @@ class Dryden:
     heading: float = 0.0
     seed: int = 0
     name: str = "dryden"
+    rms: float | None = None
+    """m/s on every axis, for a flow whose turbulence is known (a tunnel's section)
+    instead of the low-altitude σ; with ``scale_length``."""
+    scale_length: float | None = None
+    """m, the integral length scale on every axis, with ``rms``."""
     sigma: Vec = field(init=False)
     """``(σ_u, σ_v, σ_w)`` m/s."""
     length: Vec = field(init=False)
@@ -138,14 +143,21 @@ class Dryden:
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"Dryden {key} must be > 0, got {value!r}")
-        h_ft = max(self.altitude, 0.5) / FT
-        s = 0.177 + 0.000823 * h_ft
-        lw = h_ft * FT
-        luv = h_ft / s**1.2 * FT
-        sw = 0.1 * self.w20
-        suv = sw / s**0.4
-        self.sigma = np.array([suv, suv, sw])
-        self.length = np.array([luv, luv, lw])
+        if (self.rms is None) != (self.scale_length is None):
+            raise ConfigError("Dryden rms and scale_length are given together or not at all")
+        if self.rms is not None and self.scale_length is not None:
+            if not (math.isfinite(self.rms) and self.rms >= 0.0):
+                raise ConfigError(f"Dryden rms must be >= 0 m/s, got {self.rms!r}")
+            if not (math.isfinite(self.scale_length) and self.scale_length > 0.0):
+                raise ConfigError(f"Dryden scale_length must be > 0 m, got {self.scale_length!r}")
+            self.sigma = np.full(3, float(self.rms))
+            self.length = np.full(3, float(self.scale_length))
+        else:
+            h_ft = max(self.altitude, 0.5) / FT
+            s = 0.177 + 0.000823 * h_ft
+            sw = 0.1 * self.w20
+            self.sigma = np.array([sw / s**0.4, sw / s**0.4, sw])
+            self.length = np.array([h_ft / s**1.2 * FT, h_ft / s**1.2 * FT, h_ft * FT])
         self._rng = np.random.default_rng(self.seed)
         self._states = np.zeros((3, 2))
         self._dt = 0.0
@@ -307,6 +319,18 @@ class WindTunnel:
         if not (1 <= level <= 5):
             raise ConfigError(f"wind tunnel level must be 1..5, got {level!r}")
         return cls(speed=cls.LEVEL_SPEED * level, **kw)  # type: ignore[arg-type]
+
+    def turbulence(self, intensity: float, scale_length: float, seed: int = 0) -> Dryden:
+        """The section's turbulence: ``intensity`` × the speed rms on every axis, at the
+        integral ``scale_length``, frozen in the mean flow (Taylor's hypothesis holds
+        here, the air moving past at ``speed``)."""
+        if not (math.isfinite(intensity) and 0.0 <= intensity < 1.0):
+            raise ConfigError(f"tunnel turbulence intensity must be in [0, 1), got {intensity!r}")
+        ax = np.asarray(self.axis, dtype=np.float64)
+        heading = math.atan2(ax[1], ax[0])
+        return Dryden(airspeed=max(self.speed, 0.1), heading=heading, seed=seed,
+                      name=f"{self.name} turbulence", rms=intensity * self.speed,
+                      scale_length=scale_length)  # fmt: skip
 
     def row(self) -> Vec:
         ax = np.asarray(self.axis, dtype=np.float64)

@@ -4,6 +4,9 @@ State (world NED, body FRD), at the centre of gravity ``c`` of the rigid assembl
 ``p (3), v (3), q (4, body → world), ω (3, body), rotor speeds (4)``, then a slung
 load's position and velocity (6, world). Forces act at the CoG; rotor hubs, the cable
 attach point and the body origin (what mocap tracks) are body-frame offsets from it.
+On a stand (``translation_locked``) the state's point is the stand's pivot instead,
+fixed, the vehicle turning about it with the inertia about it; the weight and the body
+drag act at the CoG, ``gravity_arm`` from the pivot, and make moments.
 
 Per step, with the wind ``w`` held: thrust ``k_f η ω_i²`` along −z_b at each hub, the
 rotor H-force ``−k_rd ω_i v_⊥`` on each hub's air-relative velocity, quadratic body
@@ -62,6 +65,8 @@ class Airframe(NamedTuple):
     load_attach: Vec
     load_drag: float
     translation_locked: bool
+    gravity_arm: Vec
+    """Body-frame CoG from the state's point: zero in flight, CoG − pivot on a stand."""
 
 
 def _mv(m: Vec, v: Vec) -> Vec:
@@ -133,9 +138,20 @@ def derivative(x: Vec, throttle: Vec, wind: Vec, af: Airframe, rot: Vec, out: Ve
         spin_sum += af.spin[i] * omega
         spin_rate_sum += af.spin[i] * rate
     speed = math.sqrt(ax * ax + ay * ay + az * az)
-    fx -= (speed * af.body_drag[0] + af.linear_drag) * ax
-    fy -= (speed * af.body_drag[1] + af.linear_drag) * ay
-    fz -= (speed * af.body_drag[2] + af.linear_drag) * az
+    dx = -(speed * af.body_drag[0] + af.linear_drag) * ax
+    dy = -(speed * af.body_drag[1] + af.linear_drag) * ay
+    dz = -(speed * af.body_drag[2] + af.linear_drag) * az
+    fx += dx
+    fy += dy
+    fz += dz
+    if af.translation_locked:  # weight (Rᵀ m g e_z) and body drag at the CoG, about the pivot
+        ga = af.gravity_arm
+        gx = dx + rot[2, 0] * af.mass * G
+        gy = dy + rot[2, 1] * af.mass * G
+        gz = dz + rot[2, 2] * af.mass * G
+        tx += ga[1] * gz - ga[2] * gy
+        ty += ga[2] * gx - ga[0] * gz
+        tz += ga[0] * gy - ga[1] * gx
     tx -= af.angular_damping * p
     ty -= af.angular_damping * q
     tz -= af.angular_damping * r

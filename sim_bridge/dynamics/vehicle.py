@@ -56,12 +56,18 @@ class Vehicle:
     """Linear drag ``−k v_a`` on the air-relative velocity, N/(m/s) (PX4 SIH: SIH_KDV)."""
     angular_damping: float = 0.0
     """Linear angular damper ``−k ω``, N·m/(rad/s) (PX4 SIH: SIH_KDW)."""
+    rotor_height: float = 0.0
+    """m, the rotor hubs above the body origin (the CoG of the bare airframe): the moment
+    arm of the H-forces (negative: below, as on a pusher layout)."""
 
     def __post_init__(self) -> None:
         if not self.name:
             raise ConfigError("vehicle name must not be empty")
+        if not (isinstance(self.rotor_height, int | float) and math.isfinite(self.rotor_height)):
+            raise ConfigError(f"vehicle rotor_height must be a finite number, got "
+                              f"{self.rotor_height!r}")  # fmt: skip
         for f in fields(self):
-            if f.name == "name":
+            if f.name in ("name", "rotor_height"):
                 continue
             value = getattr(self, f.name)
             values = value if isinstance(value, tuple) else (value,)
@@ -104,7 +110,7 @@ class Vehicle:
     def rotor_positions(self) -> Vec:
         """Hub positions (4 × 3, m) in FRD relative to the body origin."""
         xy = ROTOR_DIRECTIONS * self.arm_length
-        return np.column_stack([xy, np.zeros(4)])
+        return np.column_stack([xy, np.full(4, -self.rotor_height)])
 
     def known_model(self) -> KnownModel:
         """What groundctl's outer loop is told about this vehicle."""
@@ -159,6 +165,7 @@ def _wind_tunnel() -> Vehicle:
         rotor_inertia=8.0e-6,
         rotor_drag_coefficient=3.0e-5,
         body_drag=(0.015, 0.015, 0.03),
+        rotor_height=0.02,  # motor bells on the arms, props above: 2 cm over the CoG
     )
 
 

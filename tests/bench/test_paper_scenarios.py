@@ -59,11 +59,19 @@ def test_bench_json_is_the_same_twice_for_a_seed(tmp_path, capsys):
         outputs.append(out.read_text())
     assert outputs[0] == outputs[1]
     runs = json.loads(outputs[0])["scenarios"]
-    assert len(runs) == 4  # two controllers × two gain sets
+    # cfo-mcpcc: published under both observer readings, and mission; px4-pid: no
+    # observer, and beside its literal self the variant given a_d
+    flown = {(r["label"], r["gains"], r["observer_input"]) for r in runs}
+    assert flown == {
+        ("cfo-mcpcc", "published", "commanded"), ("cfo-mcpcc", "published", "realised"),
+        ("cfo-mcpcc", "mission", "realised"), ("px4-pid", "published", "none"),
+        ("px4-pid + a_d", "published", "none"), ("px4-pid", "mission", "none"),
+    }  # fmt: skip
     for run in runs:  # DESIGN 7's fields
         assert {"rmse_m", "mae_m", "max_err_m", "lost_control", "duration_s"} <= set(run)
     printed = capsys.readouterr()
-    assert "| cfo-mcpcc | mission |" in printed.out and "[####" in printed.err
+    assert "| cfo-mcpcc | mission | realised |" in printed.out and "[####" in printed.err
+    assert "published, commanded, seed 0" in printed.err
 
 
 def test_a_broken_scenario_is_refused_with_its_field(tmp_path):

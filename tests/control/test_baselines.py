@@ -14,8 +14,12 @@ DISTURBANCE = STEADY_WIND  # m/s²: a steady wind force and a lift change
 SETTLE_S = {"px4-pid": 60.0}  # PX4's velocity integrator (I = 0.4) is the slowest
 
 
-def fly(name, t_end, disturbance, reference_at):
-    flight = fly_design_model(name, t_end, disturbance, reference_at)
+OFFSET_FREE_NLMPC = make_config("nlmpc", {"offset_free": True, "reference_acceleration": True})
+PX4_PID_WITH_A_D = make_config("px4-pid", {"reference_acceleration": True})
+
+
+def fly(name, t_end, disturbance, reference_at, config=None):
+    flight = fly_design_model(name, t_end, disturbance, reference_at, config=config)
     return flight.errors, flight.outputs
 
 
@@ -23,10 +27,13 @@ def hover(t):
     return Reference(np.array([0.0, 0.0, -1.0]))
 
 
-@pytest.mark.parametrize("name", list(CONTROLLERS))
-def test_controller_rejects_a_constant_disturbance(name):
+@pytest.mark.parametrize(
+    ("name", "config"),
+    [(n, None) for n in CONTROLLERS if n != "nlmpc"] + [("nlmpc", OFFSET_FREE_NLMPC)],
+)
+def test_controller_rejects_a_constant_disturbance(name, config):
     t_on, t_end = 2.0, 2.0 + SETTLE_S.get(name, 25.0)
-    errors, outputs = fly(name, t_end, lambda t: DISTURBANCE * (t >= t_on), hover)
+    errors, outputs = fly(name, t_end, lambda t: DISTURBANCE * (t >= t_on), hover, config)
     assert np.max(np.abs(errors)) < 1.0, "stays near the hover point throughout"
     final = np.abs(errors[-1])
     assert np.all(final < 5e-3), f"residual position error {final} m"
@@ -34,12 +41,16 @@ def test_controller_rejects_a_constant_disturbance(name):
     assert 0.12 < setpoint.thrust < 1.0 and not setpoint.tilt_limited
 
 
-@pytest.mark.parametrize("name", ["cfo-mcpcc", "ieso-mcpcc", "ladrc", "nladrc", "nlmpc"])
-def test_observer_estimate_converges_to_the_lumped_disturbance(name):
+@pytest.mark.parametrize(
+    ("name", "config"),
+    [(n, None) for n in ("cfo-mcpcc", "ieso-mcpcc", "ladrc", "nladrc")]
+    + [("nlmpc", OFFSET_FREE_NLMPC)],
+)
+def test_observer_estimate_converges_to_the_lumped_disturbance(name, config):
     """f̂ is the unknown f_u of eq. (6) — the same for every observer. Along z it is the
     applied disturbance; along x, y the model b = −g (eq. 6) takes T/m = g, while in the
     steady hover (T/m) u = d, so f_u = d − (T/m − g) u = d·g/(T/m)."""
-    errors, outputs = fly(name, 30.0, lambda t: DISTURBANCE, hover)
+    errors, outputs = fly(name, 30.0, lambda t: DISTURBANCE, hover, config)
     estimates = np.array([out.internals.f_hat for out in outputs[-10:]])
     spread = np.ptp(estimates, axis=0)
     assert np.all(spread < 1e-3)
@@ -51,13 +62,24 @@ def test_observer_estimate_converges_to_the_lumped_disturbance(name):
     np.testing.assert_allclose(estimates[-1, :2], expected_xy, atol=2e-3)
 
 
-def test_px4_pid_has_no_disturbance_estimate():
-    _, outputs = fly("px4-pid", 1.0, lambda t: np.zeros(3), hover)
+@pytest.mark.parametrize("name", ["px4-pid", "nlmpc"])
+def test_no_disturbance_estimate_without_an_observer(name):
+    _, outputs = fly(name, 1.0, lambda t: np.zeros(3), hover)
     assert np.all(np.isnan(outputs[-1].internals.f_hat))
 
 
-def circle_rmse(name):
-    return fly_design_model(name, 40.0, lambda t: DISTURBANCE, circle).rmse()
+def test_table_3s_nlmpc_holds_a_constant_disturbance_off_by_d_over_its_position_gain():
+    """Without an offset-free estimate the unconstrained MPC is the linear feedback
+    a = −K_p e_p − K_v e_v (the first row of −H⁻¹F), so a constant d along z settles
+    where K_p e_z = d."""
+    controller = NLMPCPositionController(NLMPCConfig(), MODEL, 0.01)
+    k_p = (controller.hessian_inv @ controller.gain_e0)[0, 0]
+    errors, _ = fly("nlmpc", 40.0, lambda t: DISTURBANCE, hover)
+    assert errors[-1, 2] == pytest.approx(DISTURBANCE[2] / k_p, rel=0.02)
+
+
+def circle_rmse(name, config=None):
+    return fly_design_model(name, 40.0, lambda t: DISTURBANCE, circle, config=config).rmse()
 
 
 def test_ladrc_lags_the_circle_exactly_as_its_published_gains_predict():
@@ -69,11 +91,34 @@ def test_ladrc_lags_the_circle_exactly_as_its_published_gains_predict():
     assert circle_rmse("ladrc") == pytest.approx(lag, rel=0.01)
 
 
-@pytest.mark.parametrize("name", ["ieso-mcpcc", "nladrc", "nlmpc", "px4-pid"])
-def test_controller_tracks_a_circle_under_wind(name):
-    # All of these use the reference velocity (feed-forward or TD): an order of magnitude
-    # below a 1 m circle's radius, on the design model.
-    assert circle_rmse(name) < 0.1
+@pytest.mark.parametrize(
+    ("name", "config"),
+    [("ieso-mcpcc", None), ("nladrc", None), ("nlmpc", OFFSET_FREE_NLMPC),
+     ("px4-pid", PX4_PID_WITH_A_D)],
+)  # fmt: skip
+def test_controller_tracks_a_circle_under_wind(name, config):
+    # All of these use the reference velocity (feed-forward or TD), and the baselines
+    # here are given the reference's acceleration too: an order of magnitude below a 1 m
+    # circle's radius, on the design model.
+    assert circle_rmse(name, config) < 0.1
+
+
+def test_the_reference_acceleration_is_what_the_a_d_variants_gain():
+    """Given only p_d and v_d, as MCPCC is, NLMPC and PX4-PID lag the circle's 0.25 m/s²
+    of centripetal acceleration: the literal rows are worse than the variants."""
+    assert circle_rmse("px4-pid") > 1.5 * circle_rmse("px4-pid", PX4_PID_WITH_A_D)
+    with_a_d = make_config("nlmpc", {"reference_acceleration": True})
+    assert circle_rmse("nlmpc") > circle_rmse("nlmpc", with_a_d)
+
+
+def test_ladrc_with_velocity_feedforward_follows_the_circle_without_the_lag():
+    """The labelled variant: k_A1 (p_d − p) + v_d inside leaves the error
+    e/p_d = s²/(s² + k_A2 s + k_A1 k_A2), R·|e/p_d| at s = jΩ (0.236 m at R 1, Ω 0.5)
+    instead of eq. (48)'s 0.973 m."""
+    k1, k2, s = 0.3, 2.0, 0.5j
+    lag = abs(s * s / (s * s + k2 * s + k1 * k2))
+    config = make_config("ladrc", {"velocity_feedforward": True})
+    assert circle_rmse("ladrc", config) == pytest.approx(lag, rel=0.02)
 
 
 def test_cfo_mcpcc_tracks_the_circle_tightly():

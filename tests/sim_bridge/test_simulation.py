@@ -91,6 +91,33 @@ def test_outer_f_hat_converges_to_the_logged_true_disturbance():
     assert np.isnan(log.f_true_velocity[0]).all()
 
 
+def test_the_realised_reading_leaves_the_attitude_loops_lag_out_of_f_true():
+    """A 1 m step in x under steady wind, with a 0.1 s attitude loop (PX4's is 0.23 s):
+    read with the commanded input, the lumped disturbance swings with the loop's lag; read
+    with the input realised along the true attitude it is the wind's drag alone, which
+    the two readings agree on once the vehicle is steady."""
+    config = SimulationConfig(
+        airborne=True, initial_position=tuple(HOME), wind=(ConstantWind((3.0, 0.0, 0.0)),),
+        transport_delay=0.1,
+    )  # fmt: skip
+    sim = Simulation(config)
+    controller = make_controller(
+        "cfo-mcpcc", config.vehicle.known_model(), config=make_config("cfo-mcpcc", STEADY_HOLD)
+    )
+    target = HOME + np.array([1.0, 0.0, 0.0])
+    log = sim.fly(controller, lambda t: Reference((HOME if t < 5.0 else target).copy()), 12.0)
+    step = (log.t_outer > 5.0) & (log.t_outer < 7.0)
+    commanded, realised = log.f_true_velocity[step, 0], log.f_true_velocity_realised[step, 0]
+    assert np.std(commanded) > 3.0 * np.std(realised)
+    steady = log.t_outer > 10.0
+    np.testing.assert_allclose(
+        np.mean(log.f_true_velocity[steady], axis=0),
+        np.mean(log.f_true_velocity_realised[steady], axis=0),
+        atol=0.02,
+    )
+    assert np.isnan(log.f_true_velocity_realised[0]).all()
+
+
 @pytest.mark.parametrize(
     ("make", "message"),
     [

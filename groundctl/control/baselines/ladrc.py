@@ -30,6 +30,10 @@ class LADRCConfig:
     k_a1: float = 0.3
     k_a2: float = 2.0
     eso_betas: tuple[float, float] = (14.0, 49.0)
+    velocity_feedforward: bool = False
+    """Add the reference velocity to the position loop's output: not in eq. (48), which
+    gives LADRC ``p_d`` alone (on a 1 m circle at 0.5 rad/s it then lags 71°); a
+    labelled variant (``ladrc + v_d feed-forward``)."""
     observer_input: str = "realised"
     """What the observer is told was applied: ``realised`` (eq. 3 on the measured
     attitude × commanded thrust) or ``commanded`` (the paper's literal eq. 20); see
@@ -44,7 +48,8 @@ class LADRCConfig:
 
 
 class LADRCPositionController:
-    """``u = (k_A2 (k_A1 (p_d − p) − v) − f̂)/b`` per axis (eq. 48).
+    """``u = (k_A2 (k_A1 (p_d − p) − v) − f̂)/b`` per axis (eq. 48); with
+    ``velocity_feedforward`` ``k_A1 (p_d − p) + v_d`` inside.
 
     Model-free as LADRC is: the ESO lumps gravity into ``f̂`` (it starts from the
     gravity prior so every controller begins equal); logged ``f_hat`` is ``f̂ − f_k``.
@@ -64,6 +69,8 @@ class LADRCPositionController:
     def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
         v = state.velocity
         v_cmd = self.config.k_a1 * (reference.position - state.position)
+        if self.config.velocity_feedforward:
+            v_cmd = v_cmd + reference.velocity
         f_total = self.eso.estimate(v)
         accel = self.config.k_a2 * (v_cmd - v)
         u = (accel - f_total) / self.b

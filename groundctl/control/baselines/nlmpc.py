@@ -7,8 +7,11 @@ that model is a box-constrained QP, solved here to convergence every tick (close
 when no bound is active, accelerated projected gradient otherwise). Choices the paper
 leaves open, stated: ``u`` is that acceleration in m/s²; predictions step
 ``prediction_dt = 0.1 s`` (a 1 s horizon); the reference is extrapolated at its current
-acceleration; offset-free action comes from an integrating-disturbance estimate, the
-same linear ESO (β = 14, 49) that LADRC uses, fed the applied input.
+velocity (every controller is given ``p_d`` and ``v_d``, as MCPCC is). Two helpers the
+paper does not describe are options, each making a labelled variant: ``offset_free``
+(an integrating-disturbance estimate, the same linear ESO, β = 14, 49, that LADRC uses,
+fed the applied input) and ``reference_acceleration`` (the reference extrapolated at
+its exact acceleration ``a_d``).
 """
 
 from __future__ import annotations
@@ -47,7 +50,12 @@ class NLMPCConfig:
     q_velocity: float = 0.5
     r_input: float = 0.1
     prediction_dt: float = 0.1
+    offset_free: bool = False
+    """Estimate and cancel a lumped disturbance (a variant: ``nlmpc + offset-free LESO``)."""
     disturbance_betas: tuple[float, float] = (14.0, 49.0)
+    """The offset-free estimate's LESO gains (used with ``offset_free``)."""
+    reference_acceleration: bool = False
+    """Extrapolate the reference at ``a_d`` (a variant: ``nlmpc + a_d``); else at ``v_d``."""
     observer_input: str = "realised"
     """What the observer is told was applied: ``realised`` (eq. 3 on the measured
     attitude × commanded thrust) or ``commanded`` (the paper's literal eq. 20); see
@@ -142,18 +150,19 @@ class NLMPCPositionController:
         return result
 
     def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
-        v = state.velocity
-        f_hat = self.observer.estimate(v)
+        cfg, v = self.config, state.velocity
+        f_hat = self.observer.estimate(v) if cfg.offset_free else np.zeros(3)
         e0 = np.stack([state.position - reference.position, v - reference.velocity], axis=1)
-        self.plan = self.solve(e0, reference.acceleration)
+        a_ref = reference.acceleration if cfg.reference_acceleration else np.zeros(3)
+        self.plan = self.solve(e0, a_ref)
         accel = self.plan[:, 0].copy()
         u = (accel - f_hat - self.f_k) / self.b
-        setpoint, applied = setpoint_from_virtual_control(
-            u, reference.yaw, self.model, self.config.limits
-        )
-        known = observer_input(
-            self.config.observer_input, self.model, setpoint, applied, state.regulated_attitude
-        )
-        self.observer.advance(dt, v, known + self.f_k)
-        internals = OuterLoopInternals(f_hat, accel, reference.velocity, self._no_rate)
+        setpoint, applied = setpoint_from_virtual_control(u, reference.yaw, self.model, cfg.limits)
+        if cfg.offset_free:
+            known = observer_input(
+                cfg.observer_input, self.model, setpoint, applied, state.regulated_attitude
+            )
+            self.observer.advance(dt, v, known + self.f_k)
+        estimate = f_hat if cfg.offset_free else self._no_rate
+        internals = OuterLoopInternals(estimate, accel, reference.velocity, self._no_rate)
         return OuterLoopOutput(setpoint, internals)

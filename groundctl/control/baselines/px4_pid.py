@@ -43,6 +43,10 @@ class PX4PIDConfig:
 
     xy_p: float = 0.95
     """MPC_XY_P"""
+    reference_acceleration: bool = False
+    """Feed the reference's ``a_d`` forward, as PX4 does when a trajectory setpoint
+    carries one (a variant: ``px4-pid + a_d``). Off, it is given ``p_d`` and ``v_d``,
+    as MCPCC is and as PX4 is from offboard position + velocity setpoints."""
     z_p: float = 1.0
     """MPC_Z_P"""
     xy_vel_p: float = 1.8
@@ -249,7 +253,8 @@ class PX4PIDPositionController:
 
         vel_sp = self._velocity_setpoint(state, reference)
         vel_error = vel_sp - state.velocity
-        acc_sp = reference.acceleration + vel_error * self.vel_p + self.vel_int
+        feedforward = reference.acceleration if cfg.reference_acceleration else 0.0
+        acc_sp = feedforward + vel_error * self.vel_p + self.vel_int
         acc_sp = acc_sp - self.vel_dot * self.vel_d
 
         # _accelerationControl: body z from the horizontal acceleration, hover-scaled thrust.
