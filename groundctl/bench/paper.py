@@ -196,15 +196,13 @@ def run_outer(
         "t": log.t_outer, "position": log.position[rows], "reference": log.reference,
         "f_hat": log.f_hat_velocity, "f_true": f_true,
     }  # fmt: skip
-    error = (log.position[rows] - log.reference)[keep]
-    per_axis = np.sqrt(np.mean(error**2, axis=0)) if len(error) else np.full(3, math.nan)
     return BenchRun(
         scenario.name, name, gains, seed, reason is not None, reason or "completed",
         float(metrics["duration_s"]),  # type: ignore[arg-type]
         observer_input=reading,
         label=variant_label(name, config),
         rmse_m=float(metrics["rmse_m"]),  # type: ignore[arg-type]
-        rmse_axes_m=[float(v) for v in per_axis],
+        rmse_axes_m=list(metrics["rmse_axes_m"]),  # type: ignore[call-overload]
         mae_m=list(metrics["mae_m"]),  # type: ignore[call-overload]
         max_err_m=list(metrics["max_err_m"]),  # type: ignore[call-overload]
         f_hat_rms_error=_observer_error(log.f_hat_velocity, f_true, keep),
