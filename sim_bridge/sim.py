@@ -51,12 +51,14 @@ from sim_bridge.dynamics.quadrotor import Airframe, origin_position, origin_velo
 from sim_bridge.dynamics.vehicle import PRESETS, Vehicle
 from sim_bridge.inner import attitude as inner
 from sim_bridge.inner.attitude import InnerLoopConfig, inner_gains
+from sim_bridge.inner.sensors import SENSED_SIZE, InnerSensors, SensorSampler, sense_compiled
 
 Payload = RigidPayload | SlungPayload
 
 _spatial_wind = compiled(spatial_wind)
 _origin_position = compiled(origin_position)
 _origin_velocity = compiled(origin_velocity)
+_sense = sense_compiled
 
 # Columns of one logged row per inner-loop step.
 C_T, C_POS, C_VEL, C_QUAT, C_RATE, C_ROTOR, C_THROTTLE, C_WIND, C_LOAD = (
@@ -91,21 +93,28 @@ def advance_vehicle(
     substeps: int,
     landed: bool,
     armed: bool,
+    history: Vec,
+    head: Vec,
+    noise: Vec,
     log: Vec,
     work: Vec,
 ) -> tuple[bool, float]:
     """Run ``log.shape[0]`` inner steps of ``substeps`` RK4 steps each from time ``t0``
-    under a fixed setpoint; ``uniform_wind`` has one row per physics step. Disarmed, the
-    motors get zero throttle and the inner loop waits reset. Returns the landed state
-    and the largest touchdown speed (m/s) seen."""
+    under a fixed setpoint; ``uniform_wind`` has one row per physics step, ``noise`` one
+    per inner step (the loop's measurement, with the lag line ``history``/``head``: see
+    :func:`sim_bridge.inner.sensors.sense`). Disarmed, the motors get zero throttle and
+    the inner loop waits reset. Returns the landed state and the largest touchdown
+    speed (m/s) seen."""
     dt = dt_inner / substeps
     throttle = np.zeros(4)
     wind = np.zeros(3)
+    sensed = np.empty(SENSED_SIZE)
     impact_max = 0.0
     for k in range(log.shape[0]):
         row = log[k]
+        _sense(x, history, head, noise[k], sensed)
         inner.inner_step_compiled(
-            g, s, x, q_d, thrust, rate_ff, dt_inner, landed, throttle, row[C_INNER:]
+            g, s, x, sensed, q_d, thrust, rate_ff, dt_inner, landed, throttle, row[C_INNER:]
         )
         if not armed:
             throttle[:] = 0.0
@@ -221,6 +230,8 @@ class SimulationConfig:
     stand_pivot: tuple[float, float, float] | None = None
     """The point the stand holds (FRD, m, from the body origin): the vehicle turns about
     it, and its weight makes a moment. ``None``: the CoG (no gravity moment)."""
+    inner_sensors: InnerSensors = field(default_factory=InnerSensors)
+    """The inner loop's gyro and attitude noise and estimator lag (default: exact)."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -252,7 +263,8 @@ class SimulationLog:
 
     Inner-loop rows (``t``): body-origin ``position``, ``velocity``, ``attitude``
     (quaternion), body ``rates``, rotor speeds, motor throttles, wind at the vehicle,
-    load position and cable tension (N), and the inner loop's Euler angles, references,
+    load position and cable tension (N), and the inner loop's Euler angles (as it measures
+    them; :attr:`true_euler` has the truth's), references,
     applied torques (N·m), ``f_hat_attitude`` and ``f_true_attitude`` (eq. 7's lumped disturbance,
     rad/s², the truth over the step ending at that row), mixer saturation flags.
     Outer-loop rows (``t_outer``): reference position, sent setpoint (roll, pitch, yaw,
@@ -287,6 +299,16 @@ class SimulationLog:
     f_true_velocity: Vec
     f_true_velocity_realised: Vec
     max_impact_speed: float
+
+    @property
+    def true_euler(self) -> Vec:
+        """ZYX roll, pitch, yaw (rad, n × 3) of the true attitude."""
+        w, x, y, z = self.attitude.T
+        return np.column_stack([
+            np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0)),
+            np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+        ])  # fmt: skip
 
     @classmethod
     def from_rows(cls, rows: Vec, outer: dict[str, Vec], impact: float) -> SimulationLog:
@@ -413,6 +435,7 @@ class Simulation:
         self.substeps = round(cfg.physics_hz / cfg.inner.rate_hz)
         self.gains = inner_gains(cfg.inner, cfg.vehicle)
         self.inner_state = np.zeros(inner.STATE_SIZE)
+        self.sensors = SensorSampler(cfg.inner_sensors, cfg.inner.rate_hz, cfg.seed)
         self.time = 0.0
         self.step_index = 0
         self.landed = not cfg.airborne
@@ -613,7 +636,8 @@ class Simulation:
         self.landed, impact = _advance_vehicle(
             self.gains, self.inner_state, self.x, self.airframe, fans, tunnels, uniform,
             np.asarray(sp.attitude, dtype=np.float64), float(sp.thrust), rates,
-            self.time, self.dt_inner, self.substeps, self.landed, self.armed, rows, self._work,
+            self.time, self.dt_inner, self.substeps, self.landed, self.armed,
+            self.sensors.history, self.sensors.head, self.sensors.noise(count), rows, self._work,
         )  # fmt: skip
         self.max_impact = max(self.max_impact, impact)
         self.last_row = rows[-1]

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from groundctl.bench.scenarios import INNER_LOOP_OF, Scenario
+from groundctl.bench.scenarios import INNER_LOOP_OF, Scenario, inner_sensors
 from groundctl.control.registry import (
     CONTROLLERS,
     controller_spec,
@@ -82,8 +82,9 @@ class BenchRun:
     roll_mae_deg: float = math.nan
     loss_level: int | None = None
     levels_flown: list[int] = field(default_factory=list)
-    level_moments: list[tuple[float, float]] = field(default_factory=list)
-    """Per tunnel level flown: mean and rms (N·m) of the lumped pitch disturbance."""
+    level_moments: list[tuple[float, float, float, float]] = field(default_factory=list)
+    """Per tunnel level flown: mean and rms (N·m) of the lumped roll, then pitch,
+    disturbance."""
     paper: dict[str, Any] = field(default_factory=dict)
     """The paper's figures for this controller, if it reports any."""
     trace: dict[str, Vec] | None = field(default=None, repr=False, compare=False)
@@ -218,6 +219,7 @@ def _stand(scenario: Scenario, name: str, seed: int, **config: Any) -> Simulatio
             vehicle=vehicle,
             translation_locked=True,
             stand_pivot=scenario.options.get("stand_pivot"),
+            inner_sensors=inner_sensors(scenario.options),
             initial_position=(0.0, 0.0, -1.0),
             inner=InnerLoopConfig(kind=INNER_LOOP_OF[name]),
             seed=seed,
@@ -255,8 +257,9 @@ def run_inner(scenario: Scenario, name: str, seed: int, truncate: float | None =
         tick = np.clip(np.searchsorted(starts, log.t, side="left") - 1, 0, len(starts) - 1)
         reference = np.array([c[2] for c in commanded])[tick]  # held through each tick
         keep = log.t > min(opts["settle_s"], duration / 2)
-        error = np.degrees(np.abs(log.euler[keep, 0] - reference[keep]))
-        tilt = float(np.degrees(np.abs(log.euler[:, :2]).max()))
+        euler = log.true_euler
+        error = np.degrees(np.abs(euler[keep, 0] - reference[keep]))
+        tilt = float(np.degrees(np.abs(euler[:, :2]).max()))
         lost = not np.isfinite(tilt) or tilt > opts["lost_tilt_deg"] + opts["roll_amplitude_deg"]
         return BenchRun(
             scenario.name, name, "published", seed, lost, "lost attitude" if lost else "completed",
@@ -277,8 +280,8 @@ def run_inner(scenario: Scenario, name: str, seed: int, truncate: float | None =
         sim = _stand(scenario, name, seed, wind=wind)
         log = sim.hold(duration, Setpoint.from_euler(0.0, 0.0, 0.0, vehicle.hover_throttle))
         flown.append(level)
-        moments.append(_pitch_disturbance(log, sim.airframe.inertia[1, 1]))
-        tilt = np.degrees(np.abs(log.euler[:, :2]))
+        moments.append(_stand_moments(log, np.diag(sim.airframe.inertia)))
+        tilt = np.degrees(np.abs(log.true_euler[:, :2]))
         if not np.all(np.isfinite(tilt)) or tilt.max() > opts["lost_tilt_deg"]:
             loss = level
             break
@@ -290,14 +293,20 @@ def run_inner(scenario: Scenario, name: str, seed: int, truncate: float | None =
     )  # fmt: skip
 
 
-def _pitch_disturbance(log: SimulationLog, inertia: float) -> tuple[float, float]:
-    """Mean and rms about it (N·m) of the pitch moment eq. (7)'s lumped disturbance
-    stands for (``f_true`` × the stand's inertia about the pivot), past the first second."""
-    f = log.f_true_attitude[log.t > 1.0, 1]
-    f = f[np.isfinite(f)]
-    if not len(f):
-        return math.nan, math.nan
-    return float(np.mean(f) * inertia), float(np.std(f) * inertia)
+def _stand_moments(log: SimulationLog, inertia: Vec) -> tuple[float, float, float, float]:
+    """Mean and rms about it (N·m) of the roll, then pitch, moment eq. (7)'s lumped
+    disturbance stands for (``f_true`` × the stand's inertia about the pivot), past the
+    first second."""
+    out: list[float] = []
+    for axis in (0, 1):
+        f = log.f_true_attitude[log.t > 1.0, axis]
+        f = f[np.isfinite(f)]
+        out += (
+            [float(np.mean(f) * inertia[axis]), float(np.std(f) * inertia[axis])]
+            if len(f)
+            else [math.nan, math.nan]
+        )
+    return out[0], out[1], out[2], out[3]
 
 
 def run_bench(
@@ -522,7 +531,7 @@ def _inner_table(scenario: Scenario, groups: Groups) -> list[str]:
     out = [f"## {scenario.name}: {scenario.mission.description}"]
     tunnel = scenario.metric == "loss_level"
     label = "loses control at level" if tunnel else "roll MAE °"
-    extra = (" lumped pitch disturbance per level, mean / rms N·m |" if tunnel
+    extra = (" lumped disturbance per level: roll mean / rms, pitch mean / rms, N·m |" if tunnel
              else " roll f̂ error / f_true's rms |")  # fmt: skip
     out.append(f"| inner loop | {label} | paper | f̂ RMS error r, p, y rad/s² |{extra} |")
     out.append("|---|---|---|---|---|---|")
@@ -542,7 +551,10 @@ def _inner_table(scenario: Scenario, groups: Groups) -> list[str]:
             ours = str(level) if level else f"none up to {group[0].levels_flown[-1]}"
             theirs, note = _fmt(paper.get("loss_level")), ""
             per_level = zip(group[0].levels_flown, group[0].level_moments, strict=True)
-            moments = " " + "; ".join(f"{lv}: {m:.4f} / {r:.4f}" for lv, (m, r) in per_level)
+            moments = " " + "; ".join(
+                f"{lv}: {rm:.4f} / {rr:.4f}, {pm:.4f} / {pr:.4f}"
+                for lv, (rm, rr, pm, pr) in per_level
+            )
             moments += " |"
         out.append(f"| {name} | {ours} | {theirs} | {f_hat} |{moments} {note} |")
     return out

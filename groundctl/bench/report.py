@@ -39,9 +39,12 @@ def write_markdown(path: Path, argv: list[str], sections: list[str], plots: list
         "",
         "The inner-loop experiments put the vehicle on a stand that holds it 2 cm below "
         "its CoG, so weight and drag make moments; the wind-tunnel vehicle's rotors sit "
-        "2 cm above its CoG (the H-forces' arm) in a section with 5 % turbulence; the "
-        "payload-roll load is let go 15° off the vertical and swings at √(g/L). Each value "
-        "is stated with its reason in the scenario file and was fixed before any run.",
+        "2 cm above its CoG (the H-forces' arm), each with its rolling moment in edgewise "
+        "flow (PX4 Gazebo's model, the x500's coefficient), in a section with 5 % "
+        "turbulence; the payload-roll load is let go 15° off the vertical and swings at "
+        "√(g/L). In both the inner loop flies on measurements (PX4 SIH's gyro noise, 0.02° "
+        "attitude noise, 4 ms estimator lag) while f_true is the truth's. Each value is "
+        "stated with its reason in the scenario file and was fixed before any run.",
         "",
     ]
     figures = [f"![{p.stem}]({os.path.relpath(p, path.parent)})" for p in plots]

@@ -16,7 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from groundctl.control.registry import CONTROLLERS
+from groundctl.control.types import ConfigError
 from groundctl.mission.schema import FieldReader, Mission, MissionError, load_mission
+from sim_bridge.inner.sensors import InnerSensors
 
 METRICS = {"outer": ("rmse", "hover"), "inner": ("roll_mae", "loss_level")}
 INNER_LOOP_OF = {"cfo-mcpcc": "cfo", "ieso-mcpcc": "ieso", "px4-pid": "px4"}
@@ -43,7 +45,9 @@ class Scenario:
     """Kind-specific settings: ``side_payload`` (kg, m), ``payload_release_deg``,
     ``roll_amplitude_deg``, ``roll_period_s``, ``settle_s``; ``tunnel_levels``,
     ``tunnel_turbulence`` (intensity, integral scale m), ``lost_tilt_deg``; for both,
-    ``stand_pivot`` (FRD m from the body origin: the point the stand holds)."""
+    ``stand_pivot`` (FRD m from the body origin: the point the stand holds) and the inner
+    loop's measurement: ``gyro_noise`` (rad/s per axis), ``attitude_noise_deg``,
+    ``estimator_lag`` (s), see :class:`sim_bridge.inner.sensors.InnerSensors`."""
 
     def controllers(self) -> list[str]:
         """Controllers this scenario can compare."""
@@ -62,7 +66,19 @@ INNER_OPTIONS: dict[str, Any] = {
     "lost_tilt_deg": 30.0,
     "stand_pivot": None,
     "payload_release_deg": 0.0,
+    "gyro_noise": (0.0, 0.0, 0.0),
+    "attitude_noise_deg": 0.0,
+    "estimator_lag": 0.0,
 }
+
+
+def inner_sensors(options: dict[str, Any]) -> InnerSensors:
+    """The inner loop's measurement model from an inner scenario's options."""
+    return InnerSensors(
+        gyro_noise=options["gyro_noise"],
+        attitude_noise_deg=options["attitude_noise_deg"],
+        lag=options["estimator_lag"],
+    )
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -94,7 +110,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                 options[key] = default
             elif key in ("side_payload", "tunnel_turbulence"):
                 options[key] = tuple(reader.vector("scenario", spec, key, 2))
-            elif key == "stand_pivot":
+            elif key in ("stand_pivot", "gyro_noise"):
                 options[key] = tuple(reader.vector("scenario", spec, key, 3))
             elif key == "tunnel_levels":
                 levels = spec[key]
@@ -111,6 +127,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                               f"{list(turbulence)}", "tunnel_turbulence", "scenario")  # fmt: skip
         if not abs(options["payload_release_deg"]) < 90.0:
             raise reader.fail("must be within ±90°", "payload_release_deg", "scenario")
+        try:
+            inner_sensors(options)
+        except ConfigError as err:
+            raise reader.fail(str(err), "gyro_noise", "scenario") from None
         if metric == "loss_level" and options["tunnel_levels"] is None:
             raise reader.fail("loss_level needs tunnel_levels", "metric", "scenario")
         if metric == "roll_mae" and options["side_payload"] is None:

@@ -113,6 +113,7 @@ def airframe(
         tau_down=vehicle.motor_time_constant_down,
         rotor_inertia=vehicle.rotor_inertia,
         rotor_drag=vehicle.rotor_drag_coefficient,
+        rolling_moment=vehicle.rolling_moment_coefficient,
         body_drag=np.array(vehicle.body_drag, dtype=np.float64),
         linear_drag=vehicle.linear_drag,
         angular_damping=vehicle.angular_damping,

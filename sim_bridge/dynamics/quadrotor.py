@@ -9,7 +9,8 @@ fixed, the vehicle turning about it with the inertia about it; the weight and th
 drag act at the CoG, ``gravity_arm`` from the pivot, and make moments.
 
 Per step, with the wind ``w`` held: thrust ``k_f η ω_i²`` along −z_b at each hub, the
-rotor H-force ``−k_rd ω_i v_⊥`` on each hub's air-relative velocity, quadratic body
+rotor H-force ``−k_rd ω_i v_⊥`` on each hub's air-relative velocity and its rolling
+moment ``−μ₁ ω_i v_⊥`` (PX4 Gazebo's MulticopterMotorModel), quadratic body
 drag ``−|v_a| diag(c) v_a`` and linear drag ``−k_v v_a``, a linear angular damper
 ``−k_w ω`` (PX4 SIH's KDV, KDW), yaw moments ``∓k_m η ω_i²``, rotor gyroscopics, and the
 cable tension of an inextensible massless cable (zero when slack, never pushing).
@@ -56,6 +57,7 @@ class Airframe(NamedTuple):
     tau_down: float
     rotor_inertia: float
     rotor_drag: float
+    rolling_moment: float
     body_drag: Vec
     linear_drag: float
     angular_damping: float
@@ -132,8 +134,8 @@ def derivative(x: Vec, throttle: Vec, wind: Vec, af: Airframe, rot: Vec, out: Ve
         fx += f0
         fy += f1
         fz += f2
-        tx += ly * f2 - lz * f1
-        ty += lz * f0 - lx * f2
+        tx += ly * f2 - lz * f1 - af.rolling_moment * omega * hx
+        ty += lz * f0 - lx * f2 - af.rolling_moment * omega * hy
         tz += lx * f1 - ly * f0 - af.spin[i] * af.k_m * af.efficiency[i] * omega * omega
         spin_sum += af.spin[i] * omega
         spin_rate_sum += af.spin[i] * rate

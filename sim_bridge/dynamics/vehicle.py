@@ -50,6 +50,11 @@ class Vehicle:
     """kg·m² of one rotor with its motor bell (gyroscopic terms)."""
     rotor_drag_coefficient: float = 8.06428e-5
     """H-force ``−k ω v_⊥`` per rotor, N per (rad/s · m/s) (x500's rotorDragCoefficient)."""
+    rolling_moment_coefficient: float = 1.0e-6
+    """``μ₁``: the moment ``−|ω| μ₁ v_⊥`` of a rotor in edgewise flow (its advancing blade
+    lifting more than its retreating one), N·m per (rad/s · m/s), as PX4's Gazebo models
+    it (gz-sim MulticopterMotorModel, after Martin & Salaün 2010; x500's
+    rollingMomentCoefficient): one sign for every spin direction, so it adds over the four."""
     body_drag: tuple[float, float, float] = (0.03, 0.03, 0.06)
     """Quadratic parasitic drag ``−|v_a| diag(c) v_a`` in body axes, N/(m/s)²."""
     linear_drag: float = 0.0
@@ -77,7 +82,8 @@ class Vehicle:
                 if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
                     raise ConfigError(f"vehicle {f.name} must be a finite number, got {v!r}")
                 allow_zero = f.name in ("rotor_drag_coefficient", "body_drag", "rotor_inertia",
-                                        "linear_drag", "angular_damping")  # fmt: skip
+                                        "linear_drag", "angular_damping",
+                                        "rolling_moment_coefficient")  # fmt: skip
                 if v < 0.0 or (v == 0.0 and not allow_zero):
                     bound = ">= 0" if allow_zero else "> 0"
                     raise ConfigError(f"vehicle {f.name} must be {bound}, got {v!r}")
@@ -164,6 +170,9 @@ def _wind_tunnel() -> Vehicle:
         motor_time_constant_down=0.02,
         rotor_inertia=8.0e-6,
         rotor_drag_coefficient=3.0e-5,
+        # x500's published μ₁ unscaled: the only measured value we have; 5-inch props
+        # would give less, so this is if anything an upper estimate of the moment
+        rolling_moment_coefficient=1.0e-6,
         body_drag=(0.015, 0.015, 0.03),
         rotor_height=0.02,  # motor bells on the arms, props above: 2 cm over the CoG
     )
@@ -174,7 +183,7 @@ def _px4_sih() -> Vehicle:
     # SIH_T_MAX 5 N and SIH_Q_MAX 0.1 N·m per rotor, moment arm SIH_L_ROLL = L_PITCH
     # 0.2 m (a 0.283 m arm at 45°), SIH_T_TAU 0.05 s both ways, SIH_KDV 1 N/(m/s),
     # SIH_KDW 0.025 N·m/(rad/s). SIH's thrust is linear in the command, as here; it has
-    # no rotor inertia, H-force or quadratic drag.
+    # no rotor inertia, H-force, rolling moment or quadratic drag.
     motor_thrust, omega_max = 5.0, 1000.0
     k_f = motor_thrust / omega_max**2
     return Vehicle(
@@ -189,6 +198,7 @@ def _px4_sih() -> Vehicle:
         motor_time_constant_down=0.05,
         rotor_inertia=0.0,
         rotor_drag_coefficient=0.0,
+        rolling_moment_coefficient=0.0,
         body_drag=(0.0, 0.0, 0.0),
         linear_drag=1.0,
         angular_damping=0.025,

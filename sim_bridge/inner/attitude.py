@@ -246,10 +246,25 @@ def px4_rate_setpoint(g: Vec, q: Vec, qd: Vec) -> Vec:
 _px4_rate_setpoint = compiled(px4_rate_setpoint)
 
 
+def euler_rates(quat: Vec, p: float, q: float, r: float) -> tuple[Vec, Vec]:
+    """Roll, pitch, yaw and their rates from an attitude and body rates."""
+    phi, theta, psi = _euler(quat)
+    sp, cp = math.sin(phi), math.cos(phi)
+    ct = max(math.cos(theta), 1e-6)
+    rates = np.array(
+        [p + (q * sp + r * cp) * math.sin(theta) / ct, q * cp - r * sp, (q * sp + r * cp) / ct]
+    )
+    return np.array([phi, theta, psi]), rates
+
+
+_euler_rates = compiled(euler_rates)
+
+
 def inner_step(
     g: Vec,
     s: Vec,
     x: Vec,
+    sensed: Vec,
     q_d: Vec,
     thrust: float,
     rate_ff: Vec,
@@ -258,19 +273,15 @@ def inner_step(
     throttle: Vec,
     row: Vec,
 ) -> None:
-    """One inner-loop step on the vehicle state ``x``: motor throttles into ``throttle``,
-    internals into ``row``. ``s`` is the loop's state; it restarts while landed.
-    ``rate_ff`` (body rates) feeds forward into the PX4 loop's rate setpoint; the MCPCC
-    loops take their rate reference from HOD3."""
-    quat = x[6:10]
-    phi, theta, psi = _euler(quat)
-    p, q, r = x[10], x[11], x[12]
-    sp, cp = math.sin(phi), math.cos(phi)
-    ct = max(math.cos(theta), 1e-6)
-    euler_rate = np.array(
-        [p + (q * sp + r * cp) * math.sin(theta) / ct, q * cp - r * sp, (q * sp + r * cp) / ct]
-    )
-    measured = np.array([phi, theta, psi])
+    """One inner-loop step: motor throttles into ``throttle``, internals into ``row``.
+    The loop flies on ``sensed`` (quaternion, body rates: what it measures, see
+    :mod:`sim_bridge.inner.sensors`); ``f_true`` comes from the true state ``x``. ``s`` is
+    the loop's state; it restarts while landed. ``rate_ff`` (body rates) feeds forward
+    into the PX4 loop's rate setpoint; the MCPCC loops take their rate reference from HOD3."""
+    quat = sensed[0:4]
+    gyro = sensed[4:7]
+    measured, euler_rate = _euler_rates(quat, gyro[0], gyro[1], gyro[2])
+    _, true_rate = _euler_rates(x[6:10], x[10], x[11], x[12])
     fresh = s[S_READY] == 0.0 or landed
     if fresh:
         s[:] = 0.0
@@ -278,9 +289,9 @@ def inner_step(
             s[S_ANGLES + j] = measured[j]
             s[S_HOD + j] = measured[j]
             s[S_OBS + j] = measured[j] if g[G_KIND] == 0 else euler_rate[j]
-            s[S_PREV_RATE + j] = x[10 + j]
-            s[S_PREV_EULER_RATE + j] = euler_rate[j]
-            rest = _lowpass2p_rest(x[10 + j], g[G_GYRO_LPF + 3], g[G_GYRO_LPF + 4])
+            s[S_PREV_RATE + j] = gyro[j]
+            s[S_PREV_EULER_RATE + j] = true_rate[j]
+            rest = _lowpass2p_rest(gyro[j], g[G_GYRO_LPF + 3], g[G_GYRO_LPF + 4])
             s[S_GYRO_LPF + 2 * j] = s[S_GYRO_LPF + 2 * j + 1] = rest
         s[S_READY] = 1.0
     else:
@@ -324,11 +335,11 @@ def inner_step(
             # raw rates' derivative low-passed at IMU_DGYRO_CUTOFF for the D term
             k, m = S_GYRO_LPF + 2 * j, S_D_LPF + 2 * j
             rate, s[k], s[k + 1] = _lowpass2p(
-                x[10 + j], s[k], s[k + 1], g[G_GYRO_LPF], g[G_GYRO_LPF + 1],
+                gyro[j], s[k], s[k + 1], g[G_GYRO_LPF], g[G_GYRO_LPF + 1],
                 g[G_GYRO_LPF + 2], g[G_GYRO_LPF + 3], g[G_GYRO_LPF + 4],
             )  # fmt: skip
-            raw = (x[10 + j] - s[S_PREV_RATE + j]) / dt
-            s[S_PREV_RATE + j] = x[10 + j]
+            raw = (gyro[j] - s[S_PREV_RATE + j]) / dt
+            s[S_PREV_RATE + j] = gyro[j]
             accel, s[m], s[m + 1] = _lowpass2p(
                 raw, s[m], s[m + 1], g[G_D_LPF], g[G_D_LPF + 1], g[G_D_LPF + 2],
                 g[G_D_LPF + 3], g[G_D_LPF + 4],
@@ -376,13 +387,13 @@ def inner_step(
                 euler_rate[j],
                 known,
             )
-        # true lumped disturbance of eq. (7) over the step that just ended
+        # true lumped disturbance of eq. (7) over the step that just ended, from the truth
         row[R_F_TRUE + j] = (
             math.nan
             if fresh
-            else (euler_rate[j] - s[S_PREV_EULER_RATE + j]) / dt - s[S_PREV_ACCEL + j]
+            else (true_rate[j] - s[S_PREV_EULER_RATE + j]) / dt - s[S_PREV_ACCEL + j]
         )
-        s[S_PREV_EULER_RATE + j] = euler_rate[j]
+        s[S_PREV_EULER_RATE + j] = true_rate[j]
         s[S_PREV_ACCEL + j] = known
         row[R_EULER + j] = s[S_ANGLES + j]
         row[R_TORQUE + j] = applied[1 + j]

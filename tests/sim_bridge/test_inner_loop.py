@@ -131,9 +131,11 @@ IDEAL_ACTUATORS = replace(
     ],
 )
 def test_attitude_step_settles_as_the_poles_predict(a1, a2, vehicle, tolerance_deg, overshoot_rel):
+    # without the rotors' edgewise-flow moment, which turns the sideways drift the roll
+    # starts into a pitch moment (tests/sim_bridge/test_stand.py covers it)
     sim = Simulation(
         SimulationConfig(
-            vehicle=vehicle,
+            vehicle=replace(vehicle, rolling_moment_coefficient=0.0),
             airborne=True,
             initial_position=(0.0, 0.0, -30.0),
             inner=InnerLoopConfig(mcpcc=AttitudeMCPCCConfig.from_poles(a1, a2)),

@@ -101,3 +101,30 @@ def test_stand_settings_that_cannot_be_are_refused():
         SlungPayload(0.2, 0.4, release_angle=math.radians(95.0))
     with pytest.raises(ConfigError, match="intensity must be in"):
         WindTunnel.at_level(2).turbulence(1.5, 0.1)
+
+
+@pytest.mark.parametrize("spin", [1.0, -1.0])
+@pytest.mark.parametrize("axis", [0, 1])
+def test_an_edgewise_flow_turns_each_rotor_about_the_flow_whatever_its_spin(spin, axis):
+    """The rolling moment of a rotor in edgewise flow, −|ω| μ₁ v_⊥ on the air-relative
+    hub velocity (PX4 Gazebo's MulticopterMotorModel): flow W along body x or y past a
+    level vehicle at rest gives 4 μ₁ ω W about that axis, pointing downwind, the same for
+    either spin direction, so the four add instead of cancelling; axial flow gives none."""
+    wind, omega = 6.0, 1500.0
+    vehicle = replace(TUNNEL_VEHICLE, rotor_drag_coefficient=0.0, body_drag=(0.0, 0.0, 0.0))
+    af = airframe(vehicle, translation_locked=True)
+    af = af._replace(spin=spin * af.spin)
+    flow = np.zeros(3)
+    flow[axis] = wind
+    alpha = angular_acceleration(af, rotor_speed=omega, wind=tuple(flow))
+    mu = vehicle.rolling_moment_coefficient
+    assert mu == 1.0e-6
+    expected = np.zeros(3)
+    expected[axis] = 4 * mu * omega * wind / vehicle.inertia[axis]
+    np.testing.assert_allclose(alpha, expected, rtol=1e-9, atol=1e-12)
+    axial = angular_acceleration(af, rotor_speed=omega, wind=(0.0, 0.0, wind))
+    np.testing.assert_allclose(axial, 0.0, atol=1e-12)
+
+
+def test_px4_sih_has_no_rolling_moment():
+    assert PRESETS["px4-sih"].rolling_moment_coefficient == 0.0
