@@ -22,6 +22,7 @@ import numpy as np
 
 from groundctl.control.types import Vec
 from groundctl.mocap.source import MocapStats, PoseSample
+from groundctl.ranges import obeys
 
 
 @dataclass(frozen=True)
@@ -352,7 +353,11 @@ class TelemetryPoseSource:
         s = self.link.snapshot()
         if not math.isfinite(s.position_time):
             return None
-        valid = bool(np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.velocity)))
+        valid = (
+            obeys("position", s.position)
+            and obeys("velocity", s.velocity)
+            and obeys("quaternion norm", float(np.linalg.norm(s.attitude)))
+        )
         return PoseSample(
             self.body, s.position, s.attitude, s.velocity, valid, s.position_time, None, None, None
         )

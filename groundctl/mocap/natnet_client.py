@@ -20,6 +20,9 @@ from groundctl.mocap import natnet
 from groundctl.mocap.frames import FrameConvention
 from groundctl.mocap.source import MocapStats, PoseSample, PoseTracker
 
+REPLY_QUEUE = 64
+"""Replies held for the handshake at most: a server (or anyone) may send more."""
+
 
 class MocapError(RuntimeError):
     """The mocap system cannot be reached or does not stream what was asked for."""
@@ -55,6 +58,9 @@ class NatNetSource:
         self.names: dict[int, str] = {}
         self.body_id: int | None = None
         self._replies: asyncio.Queue[tuple[int, bytes]] | None = None
+        self.replies_dropped = 0
+        """Command-socket replies nobody waits for (after the handshake, or past
+        REPLY_QUEUE during it): counted, never stored."""
         self._transports: list[asyncio.DatagramTransport] = []
         self._keepalive: asyncio.Task[None] | None = None
 
@@ -63,7 +69,7 @@ class NatNetSource:
         if self._transports:  # a second start would receive every frame twice
             raise MocapError(f"NatNet source {self.host}:{self.command_port} already started")
         loop = asyncio.get_running_loop()
-        self._replies = asyncio.Queue()
+        self._replies = asyncio.Queue(maxsize=REPLY_QUEUE)
         command, _ = await loop.create_datagram_endpoint(
             lambda: _Datagrams(self._on_command_datagram),
             remote_addr=(self.host, self.command_port),
@@ -86,6 +92,7 @@ class NatNetSource:
             known = ", ".join(sorted(self.names.values()))
             raise MocapError(f"no rigid body named {self.body!r} on {self.host} (it has: {known})")
         self.body_id = matches[0]
+        self._replies = None  # the handshake is over: later replies are only counted
         if self.info.multicast:
             sock = self._multicast_socket(self.info)
             data, _ = await loop.create_datagram_endpoint(
@@ -153,7 +160,9 @@ class NatNetSource:
             return
         if message == natnet.NAT_FRAMEOFDATA:
             self._on_frame(payload)
-        elif self._replies is not None:
+        elif self._replies is None or self._replies.full():
+            self.replies_dropped += 1
+        else:
             self._replies.put_nowait((message, payload))
 
     def _on_frame_datagram(self, data: bytes) -> None:
@@ -179,10 +188,14 @@ class NatNetSource:
             return
         qx, qy, qz, qw = body.quaternion
         quaternion = np.array([qw, qx, qy, qz])
-        norm = float(np.linalg.norm(quaternion))
-        valid = body.tracking_valid and 0.5 < norm < 1.5
-        if valid:
-            position, attitude = self.convention.to_ned(np.array(body.position), quaternion / norm)
+        valid = body.tracking_valid
+        if valid:  # the tracker refuses, and counts, a pose outside groundctl.ranges
+            with np.errstate(all="ignore"):
+                norm = float(np.linalg.norm(quaternion))
+                unit = quaternion / norm if norm > 0.0 else np.full(4, np.nan)
+                position, attitude = self.convention.to_ned(np.array(body.position), unit)
+            if not 0.5 <= norm <= 1.5:
+                attitude = np.full(4, np.nan)
         else:
             position, attitude = np.full(3, np.nan), np.array([1.0, 0.0, 0.0, 0.0])
         assert self.info is not None

@@ -19,9 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from groundctl.control.types import ConfigError, Vec
-
-MAX_RANGE = 1.0e4
-"""m: a position farther than this from the origin is a corrupt frame, not a pose."""
+from groundctl.ranges import OutOfRangeError, check, unit_quaternion
 
 
 @dataclass(frozen=True)
@@ -61,6 +59,13 @@ class MocapStats:
     """Frames in which the body was not tracked (occlusion)."""
     malformed: int
     """Datagrams that could not be decoded."""
+    refused: int = 0
+    """Tracked poses refused by :mod:`groundctl.ranges` (a position no lab has, a
+    non-finite value): not used, not counted as occlusions."""
+
+
+MIN_DT = 1.0e-4
+"""s: samples closer than this on their clock (10 kHz) are not differenced."""
 
 
 class VelocityFilter:
@@ -88,7 +93,7 @@ class VelocityFilter:
     def update(self, t: float, position: Vec) -> Vec:
         if self.last is not None:
             dt = t - self.last[0]
-            if 0.0 < dt < 0.5:
+            if MIN_DT <= dt < 0.5:  # closer samples (a duplicate, a forged stamp): skipped
                 raw = (position - self.last[1]) / dt
                 alpha = dt / (dt + 1.0 / (2 * math.pi * self.cutoff_hz))
                 self.velocity = self.velocity + alpha * (raw - self.velocity)
@@ -112,6 +117,7 @@ class PoseTracker:
         self.dropouts = 0
         self.lost = 0
         self.malformed_count = 0
+        self.refused = 0
         self.last_frame: int | None = None
         self.listeners: list[Callable[[PoseSample], None]] = []
 
@@ -130,9 +136,13 @@ class PoseTracker:
         frame: int | None = None,
     ) -> PoseSample:
         now = time.monotonic() if received is None else received
-        finite = bool(np.all(np.isfinite(position)) and np.all(np.isfinite(attitude)))
-        plausible = finite and bool(np.all(np.abs(position) < MAX_RANGE))
-        valid = valid and plausible
+        refused = False
+        if valid:
+            try:
+                check("position", position, "mocap")
+                unit_quaternion(attitude, "mocap")
+            except OutOfRangeError:
+                refused, valid = True, False
         with self.lock:
             if frame is not None and self.last_frame is not None and frame > self.last_frame + 1:
                 self.dropouts += frame - self.last_frame - 1
@@ -145,7 +155,10 @@ class PoseTracker:
                 clock = now if source_time is None else source_time
                 velocity = self.velocity.update(clock, position)
             else:
-                self.lost += 1
+                if refused:
+                    self.refused += 1
+                else:
+                    self.lost += 1
                 velocity = self.velocity.velocity.copy()
             sample = PoseSample(
                 self.body, position, attitude, velocity, valid, now, source_time, latency, frame
@@ -179,6 +192,7 @@ class PoseTracker:
                 dropouts=self.dropouts,
                 lost=self.lost,
                 malformed=self.malformed_count,
+                refused=self.refused,
             )
 
 

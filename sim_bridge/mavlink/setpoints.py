@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundctl.control.types import Vec
+from groundctl.ranges import check, unit_quaternion
 
 ROLL_RATE_IGNORE, PITCH_RATE_IGNORE, YAW_RATE_IGNORE = 1, 2, 4
 THRUST_BODY_SET, THROTTLE_IGNORE, ATTITUDE_IGNORE = 32, 64, 128
@@ -53,40 +54,29 @@ class PositionTarget:
     proof_of_life = True
 
 
-def _finite(name: str, values: Vec) -> Vec:
-    if not np.all(np.isfinite(values)):
-        raise SetpointError(f"Offboard: {name} not finite, ignored")
-    return values
-
-
 def attitude_target(
     type_mask: int, q: list[float], rates: list[float], thrust: float, thrust_body: list[float]
 ) -> AttitudeTarget:
     """Decode SET_ATTITUDE_TARGET, or raise :class:`SetpointError`."""
-    attitude = None
-    if not type_mask & ATTITUDE_IGNORE:
-        quat = _finite("attitude", np.array(q, dtype=np.float64))
-        norm = float(np.linalg.norm(quat))
-        if not 0.5 < norm < 1.5:
-            raise SetpointError(f"Offboard: attitude quaternion norm {norm:.2f}, ignored")
-        attitude = quat / norm
+    what = "SET_ATTITUDE_TARGET"
+    attitude = None if type_mask & ATTITUDE_IGNORE else unit_quaternion(q, what)
     body_rates = np.zeros(3)
     for i, bit in enumerate((ROLL_RATE_IGNORE, PITCH_RATE_IGNORE, YAW_RATE_IGNORE)):
         if not type_mask & bit:
             body_rates[i] = rates[i]
-    _finite("body rates", body_rates)
+    check("body rate", body_rates, what)
     value: float | None = None
     if type_mask & THRUST_BODY_SET:
         value = -float(thrust_body[2])
     elif not type_mask & THROTTLE_IGNORE:
         value = float(thrust)
-    if value is not None and not (math.isfinite(value) and -1e-6 <= value <= 1.0 + 1e-6):
-        raise SetpointError(f"Offboard: thrust {value:.3g} outside [0, 1], ignored")
+    if value is not None:
+        if -1e-6 <= value <= 1.0 + 1e-6:  # float32 rounding of 0 and 1
+            value = min(max(value, 0.0), 1.0)
+        value = float(check("thrust", value, what)[0])
     if attitude is None and type_mask & 0b111 == 0b111:
         raise SetpointError("Offboard: attitude target with nothing set, ignored")
-    return AttitudeTarget(
-        attitude, body_rates, None if value is None else min(max(value, 0.0), 1.0)
-    )
+    return AttitudeTarget(attitude, body_rates, value)
 
 
 def position_target(
@@ -103,7 +93,7 @@ def position_target(
             return None
         if type_mask & mask:
             raise SetpointError(f"Offboard: partial {name} not supported, ignored")
-        return _finite(name, v[offset : offset + 3].copy())
+        return check(name, v[offset : offset + 3], "SET_POSITION_TARGET_LOCAL_NED").copy()
 
     position = part(POS_IGNORE, 0, "position")
     velocity = part(VEL_IGNORE, 3, "velocity")
@@ -119,7 +109,7 @@ def position_target(
         raise SetpointError("Offboard: position target with nothing set, ignored")
     yaw_value = None if type_mask & YAW_IGNORE else float(yaw)
     rate_value = None if type_mask & YAW_RATE_IGNORE_POS else float(yaw_rate)
-    for name, x in (("yaw", yaw_value), ("yaw rate", rate_value)):
-        if x is not None and not math.isfinite(x):
-            raise SetpointError(f"Offboard: {name} not finite, ignored")
+    for quantity, x in (("angle", yaw_value), ("body rate", rate_value)):
+        if x is not None:
+            check(quantity, x, "SET_POSITION_TARGET_LOCAL_NED yaw")
     return PositionTarget(position, velocity, acceleration, yaw_value, rate_value)

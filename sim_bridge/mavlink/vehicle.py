@@ -9,6 +9,7 @@ This is the I/O shell around the pure parts (:mod:`sim_bridge.sim`,
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -27,12 +28,14 @@ from groundctl.control.rotations import (
     rotation_from_quat,
 )
 from groundctl.control.types import ConfigError, G, OutputLimits, Reference, VehicleState
+from groundctl.ranges import OutOfRangeError, check, unit_quaternion
 from sim_bridge.inner.attitude import InnerLoopConfig, PX4AttitudeGains, inner_gains
 from sim_bridge.mavlink import modes
 from sim_bridge.mavlink.commander import (
     ACCEPTED,
     CRITICAL,
     DENIED,
+    FAILED,
     FORCE_MAGIC,
     INFO,
     UNSUPPORTED,
@@ -67,6 +70,22 @@ SLICE = 0.002
 """s of simulated time between looks at the wire (one inner-loop step)."""
 TICK = 0.01
 """s between commander/navigator updates (PX4's position controller runs at 100 Hz)."""
+STATUSTEXT_RATE, STATUSTEXT_BURST = 10.0, 20.0
+"""STATUSTEXT a second at most, after a burst (PX4 rate-limits its own mavlink_log)."""
+REFUSAL_KINDS = 256
+"""Distinct refusal reasons counted by name; beyond it, "other refusals"."""
+MIN_INTERVAL_US, MAX_INTERVAL_US = 1000.0, 1.0e8
+"""SET_MESSAGE_INTERVAL's accepted range: at most 1 kHz, at least every 100 s."""
+
+
+def _int32(value: float) -> int:
+    """``value`` as an int32 wire field, saturated (never an encoding error)."""
+    return int(min(max(value, -(2**31)), 2**31 - 1)) if math.isfinite(value) else 0
+
+
+def _int16(value: float) -> int:
+    return int(min(max(value, -(2**15)), 2**15 - 1)) if math.isfinite(value) else 0
+
 
 ONBOARD_RATES = {
     "ATTITUDE": 100.0,
@@ -311,6 +330,9 @@ class PX4Vehicle:
         self.sim_start = 0.0
         self.next_heartbeat = self.wall_start
         self.rejected_reasons: dict[str, int] = {}
+        self.statustext_budget = float(STATUSTEXT_BURST)
+        self.statustext_refilled = time.monotonic()
+        self.statustext_sent = self.statustext_dropped = self.stream_errors = 0
         self.said_odometry_rejection = False
         self.odometry_mocap_ignored = 0
         self._after_ack: list[Any] = []
@@ -569,12 +591,15 @@ class PX4Vehicle:
             for msg in link.receive():
                 try:
                     self.handle(link, msg)
+                except OutOfRangeError as err:
+                    link.stats.rejected += 1
+                    self._refuse(err.reason)
                 except (SetpointError, ConfigError) as err:
                     link.stats.rejected += 1
-                    self._say_once(str(err))
+                    self._refuse(str(err))
                 except Exception as err:
                     link.stats.rejected += 1
-                    self._say_once(f"{msg.get_type()}: {type(err).__name__}")
+                    self._refuse(f"{msg.get_type()}: {type(err).__name__}")
         self._flush_messages()
         now = time.monotonic()
         if now >= self.next_heartbeat:
@@ -582,15 +607,35 @@ class PX4Vehicle:
             for link in self.links:
                 self._heartbeat(link)
 
-    def _say_once(self, text: str) -> None:
-        count = self.rejected_reasons.get(text, 0)
-        self.rejected_reasons[text] = count + 1
-        if count == 0 or count in (10, 100, 1000):
-            self.commander.say(WARNING, text if count == 0 else f"{text} (x{count})")
+    def _refuse(self, reason: str, text: str | None = None) -> None:
+        """Count a refusal under ``reason`` (a fixed text: at most REFUSAL_KINDS of them,
+        the rest counted as "other") and tell the operator (``text``, default the
+        reason) the first time and at 10, 100, 1000, … of a kind."""
+        if reason not in self.rejected_reasons and len(self.rejected_reasons) >= REFUSAL_KINDS:
+            reason = text = "other refusals"
+        count = self.rejected_reasons.get(reason, 0)
+        self.rejected_reasons[reason] = count + 1
+        if count == 0 or (count >= 10 and math.log10(count).is_integer()):
+            shown = text or reason
+            self.commander.say(WARNING, shown if count == 0 else f"{shown} (x{count})")
 
     def _flush_messages(self) -> None:
+        """Send the operator's messages as STATUSTEXT, no more than STATUSTEXT_RATE a
+        second after a burst of STATUSTEXT_BURST (as PX4 limits its own); the others are
+        counted in ``statustext_dropped``."""
         messages, self.commander.messages = self.commander.messages, []
+        now = time.monotonic()
+        self.statustext_budget = min(
+            STATUSTEXT_BURST,
+            self.statustext_budget + (now - self.statustext_refilled) * STATUSTEXT_RATE,
+        )
+        self.statustext_refilled = now
         for severity, text in messages:
+            if self.statustext_budget < 1.0:
+                self.statustext_dropped += 1
+                continue
+            self.statustext_budget -= 1.0
+            self.statustext_sent += 1
             for link in self.links:
                 link.send(link.conn.mav.statustext_encode(severity, text.encode()[:50]))
 
@@ -685,6 +730,12 @@ class PX4Vehicle:
         if not self.commander.armed:
             self.commander.say(CRITICAL, "Takeoff denied: disarmed")
             return DENIED
+        if math.isfinite(p[6]):
+            try:
+                check("position", p[6] - self.options.home[2], "Takeoff altitude")
+            except OutOfRangeError as err:
+                self._refuse(err.reason)
+                return DENIED
         self._prepare_takeoff(p[6])
         result = self.commander.request_mode(modes.TAKEOFF, self.sim.time, self._health())
         return result
@@ -697,8 +748,11 @@ class PX4Vehicle:
 
     def _cmd_message_interval(self, link: Link, p: list[float]) -> int:
         name = self._message_name(p[0])
-        if name is None or name not in self._BUILDERS or not math.isfinite(p[1]):
+        if name is None or name not in self._BUILDERS:
             return UNSUPPORTED
+        if not (p[1] in (-1.0, 0.0) or MIN_INTERVAL_US <= p[1] <= MAX_INTERVAL_US):
+            self._refuse("SET_MESSAGE_INTERVAL: interval out of range")
+            return DENIED
         link.set_interval(name, p[1])
         return ACCEPTED
 
@@ -709,7 +763,11 @@ class PX4Vehicle:
             return ACCEPTED
         if name is None or name not in self._BUILDERS:
             return UNSUPPORTED
-        self._after_ack.append(self._BUILDERS[name](self, link))
+        try:
+            self._after_ack.append(self._BUILDERS[name](self, link))
+        except (struct.error, OverflowError, ValueError, TypeError):
+            self.stream_errors += 1
+            return FAILED
         return ACCEPTED
 
     def _cmd_capabilities(self, link: Link, p: list[float]) -> int:
@@ -746,9 +804,9 @@ class PX4Vehicle:
         self.offboard = target
 
     def _on_vision(self, link: Link, msg: Any) -> None:
-        position = np.array([msg.x, msg.y, msg.z])
-        if not np.all(np.isfinite(position)):
-            raise SetpointError("VISION_POSITION_ESTIMATE not finite, ignored")
+        what = "VISION_POSITION_ESTIMATE"
+        position = check("position", [msg.x, msg.y, msg.z], what)
+        check("angle", [msg.roll, msg.pitch, msg.yaw], what)
         self.estimator.add_vision(VisionSample(self.sim.time, position, "VISION_POSITION_ESTIMATE"))
 
     def _on_odometry(self, link: Link, msg: Any) -> None:
@@ -763,13 +821,12 @@ class PX4Vehicle:
             mavlink.MAV_ESTIMATOR_TYPE_VIO,
         ):
             raise SetpointError("ODOMETRY: estimator_type unsupported")
-        position = np.array([msg.x, msg.y, msg.z])
+        position = check("position", [msg.x, msg.y, msg.z], "ODOMETRY")
         if msg.frame_id in (mavlink.MAV_FRAME_LOCAL_ENU, mavlink.MAV_FRAME_LOCAL_FLU):
-            position = np.array([msg.y, msg.x, -msg.z])
+            position = np.array([position[1], position[0], -position[2]])
         elif msg.frame_id not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD):
-            raise SetpointError(f"ODOMETRY: frame_id {msg.frame_id} unsupported")
-        if not np.all(np.isfinite(position)):
-            raise SetpointError("ODOMETRY position not finite, ignored")
+            raise SetpointError("ODOMETRY: frame_id unsupported")
+        unit_quaternion(msg.q, "ODOMETRY")
         self.estimator.add_vision(VisionSample(self.sim.time, position, "ODOMETRY"))
 
     def _on_param_request_list(self, link: Link, msg: Any) -> None:
@@ -789,7 +846,7 @@ class PX4Vehicle:
     def _on_param_set(self, link: Link, msg: Any) -> None:
         name = msg.param_id
         if name not in self.params.values:
-            self._say_once(f"Parameter {name[:30]} unknown")
+            self._refuse("PARAM_SET: unknown parameter", f"Parameter {name[:30]} unknown")
             return
         spec = self.params.spec(name)
         value = (
@@ -800,7 +857,8 @@ class PX4Vehicle:
         try:
             self.set_param(name, value)
         except ConfigError as err:
-            self.commander.say(CRITICAL, f"{name} rejected: {err}"[:50])
+            link.stats.rejected += 1
+            self._refuse(f"PARAM_SET {name}: rejected", f"{name} rejected: {err}"[:50])
         for each in self.links:
             self._param_value(each, name)
 
@@ -855,11 +913,7 @@ class PX4Vehicle:
     def _on_timesync(self, link: Link, msg: Any) -> None:
         if msg.tc1 == 0:
             now_ns = int(self.sim.time * 1e9) + 1
-            link.send(
-                link.conn.mav.timesync_encode(
-                    now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()
-                )
-            )
+            link.send(link.conn.mav.timesync_encode(now_ns, msg.ts1))
 
     def _on_ping(self, link: Link, msg: Any) -> None:
         if msg.target_system == 0 and msg.target_component == 0:
@@ -899,13 +953,24 @@ class PX4Vehicle:
             for name in link.due(t):
                 builder = self._BUILDERS.get(name)
                 if builder is not None:
-                    link.send(builder(self, link))
+                    self._send_built(link, name, builder)
+
+    def _send_built(
+        self, link: Link, name: str, builder: Callable[[PX4Vehicle, Link], Any]
+    ) -> None:
+        """Build and send one stream message; one that cannot be encoded is counted and
+        skipped, never the end of the vehicle."""
+        try:
+            link.send(builder(self, link))
+        except (struct.error, OverflowError, ValueError, TypeError):
+            self.stream_errors += 1
+            self._refuse(f"{name}: not encodable")
 
     def _global(self, position: Vec) -> tuple[int, int, float]:
         lat0, lon0, alt0 = self.options.home
         lat = lat0 + math.degrees(position[0] / EARTH_RADIUS)
         lon = lon0 + math.degrees(position[1] / (EARTH_RADIUS * math.cos(math.radians(lat0))))
-        return int(lat * 1e7), int(lon * 1e7), alt0 - position[2]
+        return _int32(lat * 1e7), _int32(lon * 1e7), alt0 - position[2]
 
     def _b_attitude(self, link: Link) -> Any:
         roll, pitch, yaw = euler_from_quat(self.sim.x[6:10])
@@ -939,8 +1004,8 @@ class PX4Vehicle:
         lat, lon, alt = self._global(p)
         heading = int(math.degrees(self._yaw()) % 360 * 100)
         return link.conn.mav.global_position_int_encode(
-            self._boot_ms(), lat, lon, int(alt * 1000), int(-p[2] * 1000),
-            int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), heading,
+            self._boot_ms(), lat, lon, _int32(alt * 1000), _int32(-p[2] * 1000),
+            _int16(v[0] * 100), _int16(v[1] * 100), _int16(v[2] * 100), heading,
         )  # fmt: skip
 
     def _b_highres_imu(self, link: Link) -> Any:

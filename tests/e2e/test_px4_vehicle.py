@@ -313,6 +313,28 @@ def test_external_vision_is_the_position_estimate_when_enabled(start_bridge):
     assert stale is not None  # vision stopped: the estimate is invalid again
 
 
+def test_a_vision_position_no_lab_has_is_refused_and_the_vehicle_stays_up(start_bridge):
+    """x = 1e9 used to reach GLOBAL_POSITION_INT's int32 fields and end the process."""
+    bridge = start_bridge("--quiet", "--param", "EKF2_EV_CTRL=3")
+    api = bridge.api()
+    send_vision(api, 1.0, 1.0, 1.0)
+    recv(api, "HEARTBEAT", 0.5, lambda m: False)  # drain what queued meanwhile
+    api.mav.vision_position_estimate_send(0, 1.0e9, 1.0, 0.0, 0.0, 0.0, 0.0, [math.nan] * 21, 0)
+    text = recv(api, "STATUSTEXT", 5.0, lambda m: "position out of range" in m.text)
+    assert text is not None and text.text.startswith("VISION_POSITION_ESTIMATE")
+    send_vision(api, 0.5, 2.0, 1.0)
+    local = recv(api, "LOCAL_POSITION_NED", 3.0, lambda m: abs(m.x - 2.0) < 0.05)
+    assert local is not None and bridge.alive()
+    assert recv(api, "GLOBAL_POSITION_INT", 3.0) is not None
+
+
+def test_timesync_is_answered_as_px4_does(start_bridge):
+    api = start_bridge("--quiet").api()
+    api.mav.timesync_send(0, 123456789)
+    reply = recv(api, "TIMESYNC", 5.0, lambda m: m.ts1 == 123456789 and m.tc1 != 0)
+    assert reply is not None
+
+
 def test_speed_factor_scales_sim_time_but_not_heartbeats(start_bridge):
     bridge = start_bridge("--quiet", "--speed", "4")
     gcs = bridge.gcs()

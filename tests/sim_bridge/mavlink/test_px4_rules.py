@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from groundctl.control.types import ConfigError
+from groundctl.ranges import OutOfRangeError
 from sim_bridge.mavlink import modes
 from sim_bridge.mavlink.commander import (
     ACCEPTED,
@@ -125,13 +126,16 @@ def test_attitude_target_follows_px4s_type_mask():
     assert t.attitude is None
     np.testing.assert_allclose(t.body_rates, [0.1, 0.2, 0.3])
     for bad, text in [
-        (([math.nan, 0, 0, 0], 0.5), "attitude not finite"),
-        (([0.0, 0.0, 0.0, 0.0], 0.5), "norm"),
-        ((q, 1.5), "outside"),
-        ((q, math.nan), "outside"),
+        (([math.nan, 0, 0, 0], 0.5), "quaternion norm nan"),
+        (([0.0, 0.0, 0.0, 0.0], 0.5), "quaternion norm 0 outside"),
+        ((q, 1.5), "thrust 1.5 outside"),
+        ((q, math.nan), "thrust nan outside"),
     ]:
-        with pytest.raises(SetpointError, match=text):
+        with pytest.raises(OutOfRangeError, match=text):
             attitude_target(0b111, bad[0], [0, 0, 0], bad[1], [0, 0, 0])
+    with pytest.raises(OutOfRangeError, match="body rate 1e\\+03 outside"):
+        attitude_target(ATTITUDE_IGNORE, q, [1e3, 0, 0], 0.5, [0, 0, 0])
+    assert attitude_target(0b111, q, [0, 0, 0], 1.0 + 5e-7, [0, 0, 0]).thrust == 1.0
 
 
 def test_position_target_masks_and_frames():
@@ -143,5 +147,9 @@ def test_position_target_masks_and_frames():
     np.testing.assert_allclose(body.velocity, [0.0, 0.5, 0.0], atol=1e-12)  # forward = east
     with pytest.raises(SetpointError, match="frame 3 unsupported"):
         position_target(0, 3, values, 0.0, 0.0, 0.0)
-    with pytest.raises(SetpointError, match="not finite"):
+    with pytest.raises(OutOfRangeError, match="position inf outside"):
         position_target(0b110111111000, 1, [math.inf, *values[1:]], 0.0, 0.0, 0.0)
+    with pytest.raises(OutOfRangeError, match="position 1e\\+09 outside"):
+        position_target(0b110111111000, 1, [1e9, *values[1:]], 0.0, 0.0, 0.0)
+    with pytest.raises(OutOfRangeError, match="velocity 500 outside"):
+        position_target(0b110111000111, 1, [0, 0, 0, 500.0, 0, 0, 0, 0, 0], 0.0, 0.0, 0.0)
