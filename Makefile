@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test lint format bench demo screenshot interop clean
+.PHONY: install test lint format bench fuzz demo screenshot interop clean
 
 install: $(STAMP)
 
@@ -33,6 +33,12 @@ test: lint
 bench: install
 	$(BIN)/groundctl bench all --gains published,mission,tuned --sweeps --step-cost --realtime \
 	    --plots docs/results --json docs/results/bench.json --markdown docs/results.md
+
+# The fuzz and fault suite at full size (make test runs it bounded): 100,000 datagrams of
+# MAVLink into sim-bridge and of NatNet into groundctl, extreme values of every field
+# included, and 20 SIGKILLs of a flying groundctl; prints the README's reliability figures.
+fuzz: install
+	FUZZ_DATAGRAMS=100000 FUZZ_KILLS=20 $(BIN)/python -m pytest tests/fuzz tests/e2e/test_faults.py -p no:cacheprovider -q
 
 # Flights on real PX4 firmware (PX4 SITL with SIH, in a mocap lab): build it as
 # ../shared/px4-sitl/README.md says and set PX4_SITL_ROOTFS. INTEROP_FLIGHTS=1 for a quick

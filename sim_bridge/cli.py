@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -167,6 +169,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
     run.add_argument("--quiet", action="store_true", help="no status line")
+    run.add_argument(
+        "--parent-pid",
+        type=int,
+        metavar="PID",
+        help="stop as soon as process PID, which started this one, has ended, however it "
+        "ended (groundctl --sim and the console pass their own)",
+    )
     return parser
 
 
@@ -243,6 +252,33 @@ def mocap_options(args: argparse.Namespace) -> MocapOptions | None:
     )
 
 
+def _watch_owner(pid: int) -> None:
+    """End this process (SIGTERM: a clean stop once running, at once before) as soon as
+    process ``pid`` has ended; looked at 10 × a second from a thread of its own, so it
+    holds while the simulator compiles too."""
+
+    def watch() -> None:
+        while _running(pid):
+            time.sleep(0.1)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="owner-watch", daemon=True).start()
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as stat:
+            return stat.read().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return True  # no /proc here: kill(0) said it exists
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sim-bridge`` console script (``sim-bridge px4-lab …`` runs
     :mod:`sim_bridge.px4_lab`: real PX4 SITL with a mocap lab around it)."""
@@ -252,6 +288,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return px4_lab(argv[1:])
     args = build_parser().parse_args(argv)
+    if args.parent_pid is not None:
+        _watch_owner(args.parent_pid)
     print(
         "sim-bridge: preparing the simulator (the first run on a machine compiles it)",
         file=sys.stderr,
@@ -294,7 +332,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     status = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
         vehicle.run(
-            lambda: stopping or (deadline is not None and time.monotonic() >= deadline), status
+            lambda: stopping or (deadline is not None and time.monotonic() >= deadline),
+            status,
         )
     finally:
         vehicle.close()
@@ -303,7 +342,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{link.stats.malformed} malformed, {link.stats.rejected} rejected"
         for link in vehicle.links
     )
-    print(f"sim-bridge: stopped at t = {vehicle.time:.1f} s; {summary}", file=sys.stderr)
+    refusals = ", ".join(f"{reason} ×{n}" for reason, n in vehicle.rejected_reasons.items())
+    print(
+        f"sim-bridge: stopped at t = {vehicle.time:.1f} s; {summary}; STATUSTEXT "
+        f"{vehicle.statustext_sent} sent, {vehicle.statustext_dropped} over the rate limit; "
+        f"{vehicle.stream_errors} stream messages not encodable; refused: {refusals or 'none'}",
+        file=sys.stderr,
+    )
     return 0
 
 

@@ -15,6 +15,7 @@ import dataclasses
 import itertools
 import multiprocessing
 import multiprocessing.connection
+import os
 import signal
 import sys
 import threading
@@ -113,7 +114,7 @@ class RuntimeProcess:
         self.options: dict[str, Any] = dict(
             connect_url=connect_url, mocap_url=mocap_url, log_root=log_root,
             position_source=position_source, sim_vehicle=sim_vehicle, timeout=timeout,
-            inner=inner, vehicle_model=vehicle_model,
+            inner=inner, vehicle_model=vehicle_model, owner_pid=os.getpid(),
         )  # fmt: skip
         self.period = period
         self.origin = time.monotonic()

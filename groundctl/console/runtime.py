@@ -122,7 +122,11 @@ class ConsoleRuntime:
         timeout: float = 60.0,
         inner: str = "cfo",
         vehicle_model: VehicleModel | None = None,
+        owner_pid: int | None = None,
     ) -> None:
+        """``owner_pid``: the process whose end ends the simulated vehicle (the screen's,
+        when this runtime runs in a process of its own); default this one."""
+        self.owner_pid = owner_pid
         self.inner = inner
         self.vehicle_model = vehicle_model
         self.connect_url = connect_url
@@ -193,7 +197,12 @@ class ConsoleRuntime:
                 self.say(f"starting sim-bridge ({self.sim_vehicle}) in loopback")
                 sim = contextlib.ExitStack()
                 self._sim_urls = sim.enter_context(
-                    sim_bridge(self.sim_vehicle, self.position_source == "mocap", self.inner)
+                    sim_bridge(
+                        self.sim_vehicle,
+                        self.position_source == "mocap",
+                        self.inner,
+                        owner_pid=self.owner_pid,
+                    )
                 )
                 self._sim = sim
             if self._sim is not None:

@@ -1,17 +1,20 @@
 """Forward mocap to the vehicle as PX4's EKF2 wants it (DESIGN 6, px4_sim.md §2):
 VISION_POSITION_ESTIMATE through MAVSDK's mocap plugin, at a set mean rate (≥ 30 Hz) with
 a pose covariance, ``reset_counter`` bumped after each tracking loss so EKF2 resets
-instead of fusing a jump. (MOCAP-typed ODOMETRY would land in PX4's mocap topic, which
-EKF2 does not fuse; MAVSDK's ``set_odometry`` defaults to that type.)
+instead of fusing a jump. A lost link does not end it: while the vehicle is silent (no
+telemetry for ``LINK_WINDOW``) or MAVSDK refuses the send, it counts what it could not
+deliver, keeps trying, and says when it lost the link and when it resumed. (MOCAP-typed
+ODOMETRY would land in PX4's mocap topic, which EKF2 does not fuse; MAVSDK's
+``set_odometry`` defaults to that type.)
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,8 +40,15 @@ class ForwardStats:
         return values[min(len(values) - 1, int(q / 100 * len(values)))]
 
 
+LINK_WINDOW = 1.0
+"""s without telemetry after which the forwarder calls the link down (the guard's
+default link timeout)."""
+
+
 class VisionForwarder:
-    """Sends the newest good pose at ``rate_hz``; nothing when it is stale."""
+    """Sends the newest good pose at ``rate_hz``; nothing when it is stale.
+    ``link_age`` (s since the vehicle was last heard) and ``say`` (an event for the log)
+    come from the vehicle link."""
 
     def __init__(
         self,
@@ -48,6 +58,8 @@ class VisionForwarder:
         stale_after: float = 0.2,
         position_sigma: float = 0.005,
         angle_sigma: float = 0.01,
+        link_age: Callable[[], float] = lambda: 0.0,
+        say: Callable[[str], None] = lambda text: None,
     ) -> None:
         from mavsdk.plugins.mocap import Mocap
 
@@ -65,6 +77,10 @@ class VisionForwarder:
         self.was_stale = False
         self.stats = ForwardStats(latency=deque(maxlen=5000))
         self.task: asyncio.Task[None] | None = None
+        self.link_age = link_age
+        self.say = say
+        self.down_since: float | None = None
+        self.down_failed = 0
 
     def _covariance(self) -> list[float]:
         """Upper triangle of the 6 × 6 pose covariance (x, y, z, roll, pitch, yaw)."""
@@ -106,15 +122,30 @@ class VisionForwarder:
         )
         from mavsdk.plugins.mocap import MocapError
 
+        silent = self.link_age() > LINK_WINDOW
         try:
             self.mocap.set_vision_position_estimate(estimate)
-        except MocapError:  # the link is down: the next sample tries again
-            self.stats.failed += 1
+        except MocapError as err:  # e.g. NO_SYSTEM: the next sample tries again
+            self._link_down(now, f"MAVSDK refused it ({getattr(err, '_result', err)})")
             return False
+        if silent:  # handed to MAVSDK, but nobody is known to hear it
+            self._link_down(now, f"the vehicle is silent for over {LINK_WINDOW:g} s")
+            return False
+        if self.down_since is not None:
+            self.say(f"vision forwarding resumed after {now - self.down_since:.1f} s "
+                     f"({self.down_failed} poses not delivered)")  # fmt: skip
+            self.down_since = None
         assert self.stats.latency is not None
         self.stats.latency.append(time.monotonic() - sample.received)
         self.stats.sent += 1
         return True
+
+    def _link_down(self, now: float, why: str) -> None:
+        self.stats.failed += 1
+        if self.down_since is None:
+            self.down_since, self.down_failed = now, 0
+            self.say(f"vision forwarding: link lost ({why}); retrying")
+        self.down_failed += 1
 
     async def run(self) -> None:
         """Forward each new sample as it arrives, ``rate_hz`` times a second on average
@@ -122,20 +153,29 @@ class VisionForwarder:
         on a clock of its own."""
         schedule = ForwardSchedule(self.rate_hz)
         while True:
-            sample = self.source.latest()
-            if sample is not None and schedule.take(sample.received):
-                await self.send_once()
-            elif (
-                sample is None or time.monotonic() - sample.received > self.stale_after
-            ) and not self.was_stale:
-                await self.send_once()  # records the staleness, sends nothing
+            try:
+                sample = self.source.latest()
+                if sample is not None and schedule.take(sample.received):
+                    await self.send_once()
+                elif (
+                    sample is None or time.monotonic() - sample.received > self.stale_after
+                ) and not self.was_stale:
+                    await self.send_once()  # records the staleness, sends nothing
+            except Exception as err:  # anything else MAVSDK raises: never end forwarding
+                self._link_down(time.monotonic(), f"{type(err).__name__}: {err}")
             await asyncio.sleep(0.001)
 
     def start(self) -> None:
         self.task = asyncio.create_task(self.run())
 
     async def stop(self) -> None:
+        """Stop forwarding; whatever ended the task is said, never raised: the flight it
+        served is already scored."""
         if self.task is not None:
             self.task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
+            try:
                 await self.task
+            except asyncio.CancelledError:
+                pass
+            except Exception as err:
+                self.say(f"vision forwarding had ended: {type(err).__name__}: {err}")

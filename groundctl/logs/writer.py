@@ -23,6 +23,7 @@ TICK_COLUMNS = [
     "vref_x", "vref_y", "vref_z",
     "sp_roll", "sp_pitch", "sp_yaw", "sp_thrust", "tilt_limited", "thrust_limited",
     "tick_late", "step_us", "guard_tripped", "vehicle_roll", "vehicle_pitch", "pose_latency",
+    "logged_at",
 ]  # fmt: skip
 """Per tick: mission time (s), mocap sample age (s), rate (Hz) and validity, estimate
 (NED m, m/s; Euler rad), reference and its derivatives, error, controller internals
@@ -30,7 +31,8 @@ TICK_COLUMNS = [
 thrust) and its clamps, how late the tick ran (s), the controller's step cost (µs),
 whether the guard tripped on this tick, the autopilot's own roll and pitch (rad, NaN
 when none is fresh) and the pose's source latency (exposure → transmit, s, NaN when the
-protocol does not say)."""
+protocol does not say), and when the row was written (s, CLOCK_MONOTONIC: the same clock
+for every process on the machine, so a crash's loss can be measured from outside)."""
 
 
 class FlightLog:
@@ -49,7 +51,8 @@ class FlightLog:
         self.started = time.monotonic()
 
     def tick(self, values: list[float]) -> None:
-        self._csv.writerow(f"{v:.6g}" if isinstance(v, float) else v for v in values)
+        row = [f"{v:.6g}" if isinstance(v, float) else v for v in values]
+        self._csv.writerow([*row, f"{time.monotonic():.6f}"])
         self._ticks.flush()
 
     def write_text(self, name: str, text: str) -> Path:
@@ -99,18 +102,18 @@ class CsvStream:
 
 
 def read_ticks(folder: Path) -> dict[str, list[float]]:
-    """Columns of ``ticks.csv`` as floats (a truncated last line is skipped)."""
+    """Columns of ``ticks.csv`` as floats (a last line without its newline, cut short by
+    a crash, is skipped)."""
     columns: dict[str, list[float]] = {name: [] for name in TICK_COLUMNS}
-    with (Path(folder) / "ticks.csv").open(encoding="utf-8") as f:
-        reader = csv.reader(f)
-        next(reader)
-        for row in reader:
-            if len(row) != len(TICK_COLUMNS):
-                continue
-            try:
-                values = [float(v) for v in row]
-            except ValueError:
-                continue
-            for name, value in zip(TICK_COLUMNS, values, strict=True):
-                columns[name].append(value)
+    text = (Path(folder) / "ticks.csv").read_text(encoding="utf-8", errors="replace")
+    complete = text[: text.rfind("\n") + 1]
+    for row in csv.reader(complete.splitlines()[1:]):
+        if len(row) != len(TICK_COLUMNS):
+            continue
+        try:
+            values = [float(v) for v in row]
+        except ValueError:
+            continue
+        for name, value in zip(TICK_COLUMNS, values, strict=True):
+            columns[name].append(value)
     return columns

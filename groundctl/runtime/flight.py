@@ -226,6 +226,7 @@ async def fly(
     if mission.disturbances and not opts.apply_disturbances:
         tell(f"{len(mission.disturbances)} scheduled disturbances not applied: not a sim")
     streaming = False
+    unanswered: list[asyncio.Future[Any]] = []
     reason: str | None = None
     window = mission.tracking_window()
     try:
@@ -342,16 +343,16 @@ async def fly(
         else:
             who = "ABORT" if reason == "operator abort" else "GUARD"
             tell(f"{who}: {reason}: hold, then land in {guard.land_after_hold:g} s")
-            await link.stop_offboard()
+            await _bounded(link.stop_offboard(), "offboard stop", tell, unanswered)
             streaming = False
             try:
                 await asyncio.wait_for(controls.kill.wait(), guard.land_after_hold)
             except TimeoutError:
-                await link.land()
+                await _bounded(link.land(), "land", tell, unanswered)
             else:
                 tell("KILL: force disarm")
                 await link.kill()
-        if not await _wait_disarmed(link, controls, opts.disarm_timeout):
+        if not await _wait_disarmed(link, controls, opts.disarm_timeout, reason is not None):
             tell(f"still armed {opts.disarm_timeout:g} s after the flight")
         else:
             tell("landed and disarmed")
@@ -367,6 +368,7 @@ async def fly(
             plot_flight(log.folder, f"{mission.name}: {name}", window)
         except Exception as err:  # plots are a convenience; the data is already safe
             tell(f"plots failed: {err!r}")
+        await asyncio.gather(*unanswered, return_exceptions=True)
         return FlightResult(reason is None, reason or "completed", log.folder, metrics)
     except BaseException as err:
         tell(f"ERROR: {type(err).__name__}: {err}")
@@ -481,14 +483,46 @@ async def _set_params(link: VehicleLink, params: tuple[tuple[str, float], ...]) 
         await link.set_param(name, value)
 
 
-async def _wait_disarmed(link: VehicleLink, controls: FlightControls, timeout: float) -> bool:
+COMMAND_BUDGET = 0.5
+"""s the guard's reaction waits for one command's answer: on a live link PX4 answers in
+milliseconds; a silent vehicle cannot, and MAVSDK would retry for seconds. The command
+goes on in the background (its result is logged when it comes) and so does the reaction."""
+
+LAND_RETRY = 2.0
+"""s between land commands while a stopped flight's vehicle is armed, heard and not
+landing (the first one may have gone into a silent link)."""
+
+
+async def _bounded(
+    command: Any, action: str, tell: Callable[[str], None], unanswered: list[asyncio.Future[Any]]
+) -> None:
+    """Send ``command`` (a coroutine) and wait COMMAND_BUDGET for it at most."""
+    task = asyncio.ensure_future(command)
+    done, _ = await asyncio.wait({task}, timeout=COMMAND_BUDGET)
+    if not done:
+        tell(f"{action}: no answer within {COMMAND_BUDGET:g} s, going on without it")
+        unanswered.append(task)
+
+
+async def _wait_disarmed(
+    link: VehicleLink, controls: FlightControls, timeout: float, stopped: bool = False
+) -> bool:
+    """Wait for the vehicle to disarm; after a guard stop or an abort (``stopped``), ask
+    again to land every LAND_RETRY s while it is heard, armed and not landing."""
     deadline = time.monotonic() + timeout
+    next_land = time.monotonic() + LAND_RETRY
     while time.monotonic() < deadline:
-        if not link.snapshot().armed:
+        snapshot = link.snapshot()
+        if not snapshot.armed:
             return True
         if controls.kill.is_set():
             await link.kill()
             controls.kill.clear()
+        now = time.monotonic()
+        if stopped and now >= next_land:
+            next_land = now + LAND_RETRY
+            if link.link_age(now) < 0.5 and snapshot.flight_mode not in ("LAND", "KILL"):
+                await link.land()
         await asyncio.sleep(0.05)
     return False
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import os
 import random
 import signal
 import socket
@@ -55,15 +56,17 @@ def free_udp_ports(count: int) -> list[int]:
 
 @contextlib.contextmanager
 def sim_bridge(
-    vehicle: str, mocap: bool = True, inner: str = "cfo"
+    vehicle: str, mocap: bool = True, inner: str = "cfo", owner_pid: int | None = None
 ) -> Iterator[tuple[str, str | None]]:
     """sim-bridge in loopback with this vehicle and ``inner`` loop: yields (MAVSDK URL,
     mocap URL, None without ``mocap``). With ``mocap`` the vehicle fuses the NatNet pose
-    groundctl forwards (EKF2_EV_CTRL 3)."""
+    groundctl forwards (EKF2_EV_CTRL 3). It stops by itself as soon as ``owner_pid``
+    (default: this process) has ended, even by SIGKILL."""
     api, command, data = free_udp_ports(3)
     args = [
         sys.executable, "-m", "sim_bridge.cli", "--quiet", "--vehicle", vehicle,
         "--inner", inner, "--mavlink", f"udpout:127.0.0.1:{api}", "--gcs", "none",
+        "--parent-pid", str(owner_pid or os.getpid()),
     ]  # fmt: skip
     if mocap:
         args += ["--mocap", f"natnet://127.0.0.1:{command}", "--mocap-data-port", str(data)]
@@ -184,7 +187,10 @@ async def vehicle_session(
                 # The origin before any vision: an EKF2 that has started on vision heights
                 # shifts its local frame by the origin's altitude when told it afterwards.
                 await _set_origin(link, timeout)
-                forwarder = VisionForwarder(system, mocap, rate_hz=50.0)
+                forwarder = VisionForwarder(
+                    system, mocap, rate_hz=50.0, link_age=link.link_age,
+                    say=lambda text: link.on_event(text),
+                )  # fmt: skip
                 forwarder.start()
             try:
                 source: MocapSource

@@ -66,8 +66,9 @@ class Bridge:
 def start_bridge(tmp_path: Path) -> Iterator[Callable[..., Bridge]]:
     bridges: list[Bridge] = []
 
-    def start(*extra: str) -> Bridge:
-        api, gcs = free_udp_port(), free_udp_port()
+    def start(*extra: str, api_port: int | None = None) -> Bridge:
+        """sim-bridge sending its API link to ``api_port`` (default: a free port)."""
+        api, gcs = api_port or free_udp_port(), free_udp_port()
         if "--mocap" not in extra:
             extra = ("--mocap", "none", *extra)
         log = tmp_path / f"sim-bridge-{len(bridges)}.log"

@@ -59,13 +59,14 @@ def test_flight_log_is_readable_up_to_a_crash_and_metrics_recompute(tmp_path):
     rng = np.random.default_rng(0)
     rows = []
     for k in range(200):
-        row = [float(v) for v in rng.normal(size=len(TICK_COLUMNS))]
+        row = [float(v) for v in rng.normal(size=len(TICK_COLUMNS) - 1)]  # + logged_at
         row[0] = k * 0.01
         log.tick(row)
         rows.append(row)
     log.event("GUARD: test")
-    # a crash mid-row: the partial line is skipped, the rest is intact
-    log._ticks.write("1.0,2.0,3")
+    # a crash mid-row: the partial line is skipped, the rest is intact, even when the
+    # cut falls in the last field (every column there, the last one short)
+    log._ticks.write(",".join(["1.0"] * len(TICK_COLUMNS))[:-1])
     log._ticks.flush()
     ticks = read_ticks(log.folder)
     assert len(ticks["t"]) == 200
