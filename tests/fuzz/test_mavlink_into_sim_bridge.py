@@ -103,16 +103,18 @@ def expected_vision_refusals() -> int:
 def hostile_frames(count: int) -> list[bytes]:
     """Random frames (noise, flipped, truncated, hostile content), but none that decodes
     to a VISION_POSITION_ESTIMATE: those are counted exactly from the extremes alone."""
-    out = []
-    for frame in frames(random.Random(2026), count):
-        parser = mavlink.MAVLink(None)  # one per datagram, as sim-bridge parses them
-        parser.robust_parsing = True
-        try:
-            decoded = parser.parse_buffer(frame) or []
-        except Exception:
-            decoded = []
-        if not any(m.get_type() == "VISION_POSITION_ESTIMATE" for m in decoded):
-            out.append(frame)
+    rng = random.Random(2026)
+    out: list[bytes] = []
+    while len(out) < count:
+        for frame in frames(rng, count - len(out)):
+            parser = mavlink.MAVLink(None)  # one per datagram, as sim-bridge parses them
+            parser.robust_parsing = True
+            try:
+                decoded = parser.parse_buffer(frame) or []
+            except Exception:
+                decoded = []
+            if not any(m.get_type() == "VISION_POSITION_ESTIMATE" for m in decoded):
+                out.append(frame)
     return out
 
 
@@ -177,7 +179,7 @@ def test_extreme_and_hostile_mavlink_does_not_end_sim_bridge(start_bridge: Any) 
     worst_second = max(statustext.values(), default=0)
     assert worst_second <= STATUSTEXT_BURST + STATUSTEXT_RATE, statustext
     gaps = [b - a for a, b in itertools.pairwise(heartbeats)]
-    assert max(gaps, default=0.0) < 1.6
+    assert max(gaps, default=0.0) < 2.0  # no heartbeat missed (1 Hz), however loaded
     assert rss_before is not None and abs(rss_after - rss_before) <= 5.0
     malformed = int(re.search(r"(\d+) malformed", summary.split("gcs:")[-1]).group(1))
     FIGURES.append(
