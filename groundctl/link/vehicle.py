@@ -105,6 +105,8 @@ class VehicleLink:
         self.system_id: int | None = None
         """The autopilot's MAVLink system id, from its HEARTBEAT."""
         self.position_arrivals: deque[float] = deque(maxlen=512)
+        self.refused = 0
+        """Telemetry values refused by :mod:`groundctl.ranges` (positions, attitudes)."""
 
     # -- telemetry ---------------------------------------------------------------------
     def start(self) -> None:
@@ -172,6 +174,11 @@ class VehicleLink:
     def _on_position(self, pv: Any) -> None:
         p, v = pv.position, pv.velocity
         now = time.monotonic()
+        position = [p.north_m, p.east_m, p.down_m]
+        velocity = [v.north_m_s, v.east_m_s, v.down_m_s]
+        if not (obeys("position", position) and obeys("velocity", velocity)):
+            self.refused += 1  # the pose source sees no new sample: it ages out
+            return
         snapshot = self._update(
             position=np.array([p.north_m, p.east_m, p.down_m], dtype=np.float64),
             velocity=np.array([v.north_m_s, v.east_m_s, v.down_m_s], dtype=np.float64),
@@ -182,7 +189,11 @@ class VehicleLink:
             self.on_position(snapshot)
 
     def _on_attitude(self, q: Any) -> None:
-        self._update(attitude=np.array([q.w, q.x, q.y, q.z]), attitude_time=time.monotonic())
+        quat = np.array([q.w, q.x, q.y, q.z], dtype=np.float64)
+        if not obeys("quaternion norm", float(np.linalg.norm(quat))):
+            self.refused += 1  # not an attitude: keep the last one (it ages out)
+            return
+        self._update(attitude=quat / np.linalg.norm(quat), attitude_time=time.monotonic())
 
     def _on_armed(self, armed: Any) -> None:
         before = self._snapshot.armed
@@ -375,6 +386,7 @@ class TelemetryPoseSource:
             dropouts=0,
             lost=0,
             malformed=0,
+            refused=self.link.refused,
         )
 
     async def stop(self) -> None:
