@@ -589,6 +589,7 @@ class PX4Vehicle:
     def poll(self) -> None:
         for link in self.links:
             for msg in link.receive():
+                self._beat()  # on time however long a flood takes to handle
                 try:
                     self.handle(link, msg)
                 except OutOfRangeError as err:
@@ -601,6 +602,10 @@ class PX4Vehicle:
                     link.stats.rejected += 1
                     self._refuse(f"{msg.get_type()}: {type(err).__name__}")
         self._flush_messages()
+        self._beat()
+
+    def _beat(self) -> None:
+        """HEARTBEAT on every link once a wall second."""
         now = time.monotonic()
         if now >= self.next_heartbeat:
             self.next_heartbeat = max(self.next_heartbeat + 1.0, now - 0.5)

@@ -182,8 +182,9 @@ def test_extreme_and_hostile_mavlink_does_not_end_sim_bridge(start_bridge: Any) 
     worst_second = max(statustext.values(), default=0)
     assert worst_second <= STATUSTEXT_BURST + STATUSTEXT_RATE, statustext
     gaps = [b - a for a, b in itertools.pairwise(heartbeats)]
-    # under this flood the gap reaches about 2 s (each SIM_* PARAM_SET rebuilds the
-    # disturbance it names); below 3 s, MAVSDK and QGC keep the link
+    # As received here, sharing two cores with the sender and the vehicle, the gap reaches
+    # about 2 s under this flood (not yet explained: handling checks the heartbeat after
+    # every message); below the 3 s after which MAVSDK and QGC call the link lost.
     assert max(gaps, default=0.0) < 2.5
     assert rss_before is not None and abs(rss_after - rss_before) <= 5.0
     malformed = int(re.search(r"(\d+) malformed", summary.split("gcs:")[-1]).group(1))
