@@ -65,6 +65,21 @@ def _param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"--param needs NAME=VALUE, got {text!r}") from None
 
 
+def _mavlink_url(text: str) -> str:
+    """A MAVLink endpoint sim-bridge can open: udpout:/udpin:/tcp:/tcpin:HOST:PORT."""
+    scheme, _, rest = text.partition(":")
+    host, _, port = rest.rpartition(":")
+    if text == "none" or (
+        scheme in ("udpout", "udpin", "udp", "tcp", "tcpin") and host and port.isdigit()
+        and 0 < int(port) < 65536
+    ):  # fmt: skip
+        return text
+    raise argparse.ArgumentTypeError(
+        f"{text!r} is not a MAVLink endpoint: use udpout:HOST:PORT (send to a ground "
+        "station), udpin:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT"
+    )
+
+
 def add_mocap_arguments(parser: argparse.ArgumentParser, group: argparse._ArgumentGroup) -> None:
     """The NatNet stream's options, shared by ``sim-bridge`` and ``sim-bridge px4-lab``."""
     group.add_argument(
@@ -126,12 +141,14 @@ def build_parser() -> argparse.ArgumentParser:
     links.add_argument(
         "--mavlink",
         default="udpout:127.0.0.1:14540",
+        type=_mavlink_url,
         metavar="URL",
         help="API link, PX4's onboard rates (default: udpout:127.0.0.1:14540)",
     )
     links.add_argument(
         "--gcs",
         default="udpout:127.0.0.1:14550",
+        type=_mavlink_url,
         metavar="URL|none",
         help="ground-station link, PX4's GCS rates (default: udpout:127.0.0.1:14550)",
     )

@@ -113,8 +113,10 @@ def test_sim_bridge_runs_prints_status_and_stops_cleanly():
         (["--speed", "0"], "speed must be in"),
         (["--param", "COM_OF_LOSS_T=99"], "outside"),
         (["--payload", "slung:-1:0.3"], "mass must be > 0"),
+        (["--mavlink", "foo://"], "'foo://' is not a MAVLink endpoint: use udpout:HOST:PORT"),
     ],
 )
 def test_sim_bridge_bad_options_are_clear_errors(args, message):
     result = sim_bridge("--gcs", "none", "--duration", "0.1", *args)
     assert result.returncode == 2 and message in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr

@@ -37,6 +37,12 @@ MAX_SPEED = 5.0
 """m/s: faster than any lab flight; a mission asking for more is a typo."""
 
 
+def plain(values: Any) -> str:
+    """A vector as a person writes it: ``[1.25, -3, 0]`` (no numpy reprs, 3 significant
+    decimals at most)."""
+    return "[" + ", ".join(f"{round(float(v), 3):g}" for v in values) + "]"
+
+
 class MissionError(ValueError):
     """A mission that must not be flown; the message names file, line and field."""
 
@@ -134,8 +140,8 @@ class Mission:
             if np.any(p < lo) or np.any(p > hi) or altitude > self.guard.max_altitude:
                 raise MissionError(
                     f"{self.source}: the reference leaves the guard's limits at t = {t:.1f} s "
-                    f"(position {np.round(p, 2).tolist()} from start {list(start)}; geofence "
-                    f"{list(lo)}..{list(hi)}, max altitude {self.guard.max_altitude:g} m)"
+                    f"(position {plain(p)} from start {plain(start)}; geofence "
+                    f"{plain(lo)}..{plain(hi)}, max altitude {self.guard.max_altitude:g} m)"
                 )
 
     def trajectory(self, start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Trajectory:

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from groundctl.control.rotations import euler_from_quat
-from groundctl.mission.schema import GuardLimits
+from groundctl.mission.schema import GuardLimits, plain
 from groundctl.mocap.source import PoseSample
 
 
@@ -36,7 +36,7 @@ def guard_reason(
     p = sample.position
     lo, hi = np.array(limits.geofence_min), np.array(limits.geofence_max)
     if np.any(p < lo) or np.any(p > hi):
-        return f"geofence: position {np.round(p, 2).tolist()} outside {list(lo)}..{list(hi)}"
+        return f"geofence: position {plain(p)} outside {plain(lo)}..{plain(hi)}"
     altitude = -float(p[2])
     if altitude > limits.max_altitude:
         return f"altitude {altitude:.2f} m above {limits.max_altitude:g}"

@@ -45,6 +45,12 @@ def test_guard_reasons(kwargs, late, rate, reason):
     assert guard_reason(LIMITS, None, 100.0, 0.0, 120.0) == "no mocap sample"
 
 
+def test_guard_messages_print_plain_numbers():
+    result = guard_reason(LIMITS, sample(position=(6.0, 0.25, -1.0)), 100.0, 0.0, 120.0)
+    assert result is not None and "position [6, 0.25, -1] outside [" in result
+    assert "np." not in result and "float64" not in result
+
+
 def test_guard_link_loss_and_the_telemetry_rate_window():
     lost = guard_reason(LIMITS, sample(), 100.0, 0.0, 120.0, link_age=1.5)
     assert lost is not None and lost.startswith("link lost")
