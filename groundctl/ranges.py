@@ -16,6 +16,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from groundctl.control.types import Vec
 
@@ -52,12 +53,17 @@ class OutOfRangeError(ValueError):
         super().__init__(f"{what}: {quantity} {shown} outside [{r.low:g}, {r.high:g}] {r.unit}")
 
 
+def _breaks(quantity: str, array: Vec) -> npt.NDArray[np.bool_]:
+    """Per value: whether it breaks ``quantity``'s rule (non-finite or outside)."""
+    r = RANGES[quantity]
+    return ~(np.isfinite(array) & (array >= r.low) & (array <= r.high))
+
+
 def check(quantity: str, values: Iterable[float] | float, what: str) -> Vec:
     """``values`` as a float array if every one obeys ``quantity``'s rule, else
     :class:`OutOfRangeError` for the first that does not."""
-    r = RANGES[quantity]
     array = np.atleast_1d(np.asarray(values, dtype=np.float64))
-    bad = ~(np.isfinite(array) & (array >= r.low) & (array <= r.high))
+    bad = _breaks(quantity, array)
     if np.any(bad):
         raise OutOfRangeError(what, quantity, float(array[np.argmax(bad)]))
     return array
@@ -76,6 +82,4 @@ def unit_quaternion(q: Iterable[float], what: str) -> Vec:
 
 def obeys(quantity: str, values: Iterable[float] | float) -> bool:
     """Whether every one of ``values`` obeys ``quantity``'s rule."""
-    r = RANGES[quantity]
-    array = np.asarray(values, dtype=np.float64)
-    return bool(np.all(np.isfinite(array) & (array >= r.low) & (array <= r.high)))
+    return not bool(np.any(_breaks(quantity, np.asarray(values, dtype=np.float64))))

@@ -58,7 +58,6 @@ Payload = RigidPayload | SlungPayload
 _spatial_wind = compiled(spatial_wind)
 _origin_position = compiled(origin_position)
 _origin_velocity = compiled(origin_velocity)
-_sense = sense_compiled
 
 # Columns of one logged row per inner-loop step.
 C_T, C_POS, C_VEL, C_QUAT, C_RATE, C_ROTOR, C_THROTTLE, C_WIND, C_LOAD = (
@@ -112,7 +111,7 @@ def advance_vehicle(
     impact_max = 0.0
     for k in range(log.shape[0]):
         row = log[k]
-        _sense(x, history, head, noise[k], sensed)
+        sense_compiled(x, history, head, noise[k], sensed)
         inner.inner_step_compiled(
             g, s, x, sensed, q_d, thrust, rate_ff, dt_inner, landed, throttle, row[C_INNER:]
         )

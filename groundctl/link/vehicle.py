@@ -180,8 +180,8 @@ class VehicleLink:
             self.refused += 1  # the pose source sees no new sample: it ages out
             return
         snapshot = self._update(
-            position=np.array([p.north_m, p.east_m, p.down_m], dtype=np.float64),
-            velocity=np.array([v.north_m_s, v.east_m_s, v.down_m_s], dtype=np.float64),
+            position=np.array(position, dtype=np.float64),
+            velocity=np.array(velocity, dtype=np.float64),
             position_time=now,
         )
         self.position_arrivals.append(now)
@@ -190,10 +190,11 @@ class VehicleLink:
 
     def _on_attitude(self, q: Any) -> None:
         quat = np.array([q.w, q.x, q.y, q.z], dtype=np.float64)
-        if not obeys("quaternion norm", float(np.linalg.norm(quat))):
+        norm = float(np.linalg.norm(quat))
+        if not obeys("quaternion norm", norm):
             self.refused += 1  # not an attitude: keep the last one (it ages out)
             return
-        self._update(attitude=quat / np.linalg.norm(quat), attitude_time=time.monotonic())
+        self._update(attitude=quat / norm, attitude_time=time.monotonic())
 
     def _on_armed(self, armed: Any) -> None:
         before = self._snapshot.armed
@@ -364,11 +365,7 @@ class TelemetryPoseSource:
         s = self.link.snapshot()
         if not math.isfinite(s.position_time):
             return None
-        valid = (
-            obeys("position", s.position)
-            and obeys("velocity", s.velocity)
-            and obeys("quaternion norm", float(np.linalg.norm(s.attitude)))
-        )
+        valid = bool(np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.velocity)))
         return PoseSample(
             self.body, s.position, s.attitude, s.velocity, valid, s.position_time, None, None, None
         )

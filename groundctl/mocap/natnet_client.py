@@ -19,6 +19,7 @@ from groundctl.control.types import ConfigError
 from groundctl.mocap import natnet
 from groundctl.mocap.frames import FrameConvention
 from groundctl.mocap.source import MocapStats, PoseSample, PoseTracker
+from groundctl.ranges import obeys
 
 REPLY_QUEUE = 64
 """Replies held for the handshake at most: a server (or anyone) may send more."""
@@ -194,7 +195,7 @@ class NatNetSource:
                 norm = float(np.linalg.norm(quaternion))
                 unit = quaternion / norm if norm > 0.0 else np.full(4, np.nan)
                 position, attitude = self.convention.to_ned(np.array(body.position), unit)
-            if not 0.5 <= norm <= 1.5:
+            if not obeys("quaternion norm", norm):  # normalised, it would pass the tracker
                 attitude = np.full(4, np.nan)
         else:
             position, attitude = np.full(3, np.nan), np.array([1.0, 0.0, 0.0, 0.0])
