@@ -129,8 +129,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             raise reader.fail("must be within ±90°", "payload_release_deg", "scenario")
         try:
             inner_sensors(options)
-        except ConfigError as err:
-            raise reader.fail(str(err), "gyro_noise", "scenario") from None
+        except ConfigError as err:  # name the field the message is about
+            text = str(err)
+            key = next(k for k in ("gyro_noise", "attitude_noise_deg", "lag") if k in text)
+            raise reader.fail(text, "estimator_lag" if key == "lag" else key, "scenario") from None
         if metric == "loss_level" and options["tunnel_levels"] is None:
             raise reader.fail("loss_level needs tunnel_levels", "metric", "scenario")
         if metric == "roll_mae" and options["side_payload"] is None:

@@ -104,10 +104,16 @@ def test_out_of_range_sensor_settings_are_refused(field, value):
         replace(InnerSensors(), **{field: value})
 
 
-def test_a_scenario_with_a_bad_gyro_noise_names_the_field(tmp_path):
+@pytest.mark.parametrize(
+    "line, bad, field",
+    [("gyro_noise = [0.14, 0.07, 0.03]", "gyro_noise = [0.14, -0.07, 0.03]", "gyro_noise"),
+     ("attitude_noise_deg = 0.02", "attitude_noise_deg = 20.0", "attitude_noise_deg"),
+     ("estimator_lag = 0.004", "estimator_lag = 0.5", "estimator_lag")],
+)  # fmt: skip
+def test_a_scenario_with_a_bad_sensor_setting_names_the_field(tmp_path, line, bad, field):
     text = (SCENARIO_DIR / "payload-roll.toml").read_text(encoding="utf-8")
-    text = text.replace("gyro_noise = [0.14, 0.07, 0.03]", "gyro_noise = [0.14, -0.07, 0.03]")
+    assert line in text
     path = tmp_path / "bad.toml"
-    path.write_text(text, encoding="utf-8")
-    with pytest.raises(MissionError, match="gyro_noise"):
+    path.write_text(text.replace(line, bad), encoding="utf-8")
+    with pytest.raises(MissionError, match=rf"scenario\.{field}"):
         load_scenario(path)
