@@ -298,9 +298,9 @@ def _identify(args: argparse.Namespace) -> int:
 
 def _check(args: argparse.Namespace) -> int:
     from groundctl.control import stability
+    from groundctl.control.filters import VelocityFilter
     from groundctl.mission.schema import MissionError, load_mission
     from groundctl.mission.vehicle_model import load_vehicle_model
-    from groundctl.mocap.source import VelocityFilter
 
     try:
         mission = load_mission(args.mission)
@@ -337,7 +337,7 @@ def _check(args: argparse.Namespace) -> int:
 def _lab_params(args: argparse.Namespace) -> int:
     import asyncio
 
-    from groundctl.link.lab_params import VISION_LAB, qgc_parameter_file
+    from labspec.lab_params import VISION_LAB, qgc_parameter_file
 
     for p in VISION_LAB:
         value = f"{int(p.value)}" if p.integer else f"{p.value:g}"

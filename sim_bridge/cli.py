@@ -13,9 +13,9 @@ from dataclasses import replace
 from types import FrameType
 
 from groundctl.control.types import ConfigError
+from labspec.vehicle import PRESETS, Vehicle, load_vehicle
 from sim_bridge.disturbances.payloads import RigidPayload, SlungPayload, midpoint_of_motors_1_4
 from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet, WindSource, WindTunnel
-from sim_bridge.dynamics.vehicle import PRESETS, Vehicle, load_vehicle
 from sim_bridge.inner.attitude import InnerLoopConfig
 from sim_bridge.mocap.server import MocapOptions
 from sim_bridge.sim import Payload, SimulationConfig

@@ -1,7 +1,7 @@
 """``sim-bridge px4-lab``: real PX4 firmware (SITL, SIH simulator) in a motion-capture lab.
 
 It starts PX4 SITL instance N in a working folder of its own with EKF2 set up for
-external vision alone (:data:`groundctl.link.lab_params.VISION_LAB`), reads SIH's ground
+external vision alone (:data:`labspec.lab_params.VISION_LAB`), reads SIH's ground
 truth (HIL_STATE_QUATERNION on PX4's SIH display link, UDP 19410 + N) and serves it as an
 OptiTrack Motive look-alike does — NatNet 4.1 with sim-bridge's noise, latency, dropout
 and occlusion options — so that ``groundctl fly … --connect udpin://127.0.0.1:14540+N
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from groundctl.control.types import ConfigError
-from groundctl.link.lab_params import VISION_LAB
+from labspec.lab_params import VISION_LAB
 from sim_bridge.mocap.server import MocapOptions, NatNetServer
 from sim_bridge.px4_truth import GeodeticOrigin, QuantisedPositionFilter
 

@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from groundctl.control.baselines.px4_pid import px4_in_air
+from groundctl.control.filters import VelocityFilter
 from groundctl.control.jit import compiled
 from groundctl.control.outer import OuterLoopController
 from groundctl.control.registry import controller_spec
@@ -34,7 +35,7 @@ from groundctl.control.types import (
     Vec,
     VehicleState,
 )
-from groundctl.mocap.source import VelocityFilter
+from labspec.vehicle import PRESETS, Vehicle
 from sim_bridge.disturbances.payloads import RigidPayload, SlungPayload, airframe
 from sim_bridge.disturbances.wind import (
     FAN_COLUMNS,
@@ -48,7 +49,6 @@ from sim_bridge.disturbances.wind import (
 )
 from sim_bridge.dynamics import quadrotor as body
 from sim_bridge.dynamics.quadrotor import Airframe, origin_position, origin_velocity
-from sim_bridge.dynamics.vehicle import PRESETS, Vehicle
 from sim_bridge.inner import attitude as inner
 from sim_bridge.inner.attitude import InnerLoopConfig, inner_gains
 from sim_bridge.inner.sensors import SENSED_SIZE, InnerSensors, SensorSampler, sense_compiled
@@ -538,7 +538,7 @@ class Simulation:
         seed: int = 0,
     ) -> None:
         """Apply the SIM_* disturbance parameter ``name`` given every such value (the
-        parameters of ``sim_bridge.mavlink.params``: sim-bridge's live channel, and the
+        parameters of ``labspec.px4_params``: sim-bridge's live channel, and the
         lockstep bench's reading of a mission's disturbance schedule). Each kind of
         disturbance is one named source, replaced when its parameters change; the fan
         blows along +x at the point ``SIM_FAN_N/E`` m from ``start``, 0.9 m up, from

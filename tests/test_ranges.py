@@ -1,4 +1,4 @@
-"""groundctl.ranges: one rule per quantity, inclusive bounds, every non-finite value
+"""labspec.ranges: one rule per quantity, inclusive bounds, every non-finite value
 refused, and a reason that names the kind of fault but not the value (so a flood of
 different absurd values counts as one kind)."""
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from groundctl.ranges import RANGES, OutOfRangeError, check, obeys, unit_quaternion
+from labspec.ranges import RANGES, OutOfRangeError, check, obeys, unit_quaternion
 
 
 @pytest.mark.parametrize("quantity", sorted(RANGES))

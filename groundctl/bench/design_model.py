@@ -14,8 +14,8 @@ import numpy.typing as npt
 
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.types import KnownModel, OuterLoopOutput, Reference, Vec
+from labspec.vehicle import PRESETS
 from sim_bridge.dynamics.paper_plants import Disturbance, TranslationalPlant
-from sim_bridge.dynamics.vehicle import PRESETS
 
 STANDARD_VEHICLE: KnownModel = PRESETS["standard"].known_model()
 """The paper's standard vehicle (Table 1) as the simulator builds it (hover at 54 %)."""

@@ -32,11 +32,11 @@ from groundctl.control.registry import (
 from groundctl.control.types import ConfigError, G, Vec
 from groundctl.logs.metrics import tracking_metrics
 from groundctl.mission.schema import GuardLimits
+from labspec.px4_params import DISTURBANCE_PARAMS, PARAM_BY_NAME
+from labspec.vehicle import load_vehicle
 from sim_bridge.disturbances.payloads import SlungPayload, midpoint_of_motors_1_4
 from sim_bridge.disturbances.wind import WindTunnel
-from sim_bridge.dynamics.vehicle import load_vehicle
 from sim_bridge.inner.attitude import InnerLoopConfig
-from sim_bridge.mavlink.params import DISTURBANCE_PARAMS, PARAM_BY_NAME
 from sim_bridge.sim import MocapModel, Setpoint, Simulation, SimulationConfig, SimulationLog
 
 TRANSPORT_DELAY = 0.01

@@ -314,7 +314,7 @@ class ParamScreen(ModalScreen[None]):
         status.update(f"{said}{len(self.known)} parameters read from the vehicle")
 
     async def on_input_submitted(self, event: Input.Submitted) -> None:
-        from sim_bridge.mavlink.params import PX4_PARAMS  # PX4's documented ranges
+        from labspec.px4_params import PX4_PARAMS  # PX4's documented ranges
 
         status = self.query_one("#param-status", Static)
         ranges = {p.name: (p.minimum, p.maximum) for p in PX4_PARAMS}

@@ -1,5 +1,7 @@
-"""PX4's second-order low-pass (``math::LowPassFilter2p``): a Butterworth biquad by the
-bilinear transform with the cutoff prewarped, in direct form II.
+"""Filters: PX4's second-order low-pass (``math::LowPassFilter2p``: a Butterworth biquad
+by the bilinear transform with the cutoff prewarped, in direct form II) and the velocity
+filter both groundctl's mocap tracker and the simulator's outer loops use
+(:class:`VelocityFilter`).
 
 The PX4-style inner loop filters its gyro at IMU_GYRO_CUTOFF (40 Hz) and the D term's
 angular acceleration at IMU_DGYRO_CUTOFF (20 Hz) with it, as PX4's VehicleAngularVelocity
@@ -10,7 +12,9 @@ from __future__ import annotations
 
 import math
 
-from groundctl.control.types import Num
+import numpy as np
+
+from groundctl.control.types import ConfigError, Num, Vec
 
 Coefficients = tuple[float, float, float, float, float]
 PASS_THROUGH: Coefficients = (1.0, 0.0, 0.0, 0.0, 0.0)
@@ -40,3 +44,42 @@ def lowpass2p_rest(value: float, a1: float, a2: float) -> float:
     """The delay elements that hold the filter at rest on ``value`` (PX4's ``reset``)."""
     gain = 1.0 + a1 + a2
     return value / gain if abs(gain) > 1e-7 else value
+
+
+MIN_DT = 1.0e-4
+"""s: samples closer than this on their clock (10 kHz) are not differenced."""
+
+
+class VelocityFilter:
+    """Velocity by finite difference of positions, low-passed (first order, ``cutoff``).
+
+    For a steady ramp the estimate lags by ``Δt/2 + 1/(2π f_c)``: the half sample of
+    the difference plus the filter's group delay at low frequency (about 9 ms at 120 Hz
+    and the default 20 Hz cutoff).
+    """
+
+    def __init__(self, cutoff_hz: float = 20.0) -> None:
+        if not (math.isfinite(cutoff_hz) and cutoff_hz > 0.0):
+            raise ConfigError(f"velocity cutoff must be > 0 Hz, got {cutoff_hz!r}")
+        self.cutoff_hz = cutoff_hz
+        self.last: tuple[float, Vec] | None = None
+        self.velocity = np.zeros(3)
+
+    def delay(self, dt: float) -> float:
+        return dt / 2 + 1.0 / (2 * math.pi * self.cutoff_hz)
+
+    def reset(self) -> None:
+        self.last = None
+        self.velocity = np.zeros(3)
+
+    def update(self, t: float, position: Vec) -> Vec:
+        if self.last is not None:
+            dt = t - self.last[0]
+            if MIN_DT <= dt < 0.5:  # closer samples (a duplicate, a forged stamp): skipped
+                raw = (position - self.last[1]) / dt
+                alpha = dt / (dt + 1.0 / (2 * math.pi * self.cutoff_hz))
+                self.velocity = self.velocity + alpha * (raw - self.velocity)
+            elif dt >= 0.5:  # a long gap: start over rather than difference across it
+                self.velocity = np.zeros(3)
+        self.last = (t, position.copy())
+        return self.velocity.copy()

@@ -24,7 +24,7 @@ from typing import Any, TypeVar, cast
 import numba
 
 F = TypeVar("F", bound=Callable[..., Any])
-PACKAGES = ("groundctl", "sim_bridge")
+PACKAGES = ("groundctl", "sim_bridge", "labspec")
 
 
 def source_fingerprint(root: Path) -> str:

@@ -22,7 +22,7 @@ import numpy as np
 
 from groundctl.control.types import Vec
 from groundctl.mocap.source import MocapStats, PoseSample
-from groundctl.ranges import obeys
+from labspec.ranges import obeys
 
 
 @dataclass(frozen=True)
@@ -106,7 +106,7 @@ class VehicleLink:
         """The autopilot's MAVLink system id, from its HEARTBEAT."""
         self.position_arrivals: deque[float] = deque(maxlen=512)
         self.refused = 0
-        """Telemetry values refused by :mod:`groundctl.ranges` (positions, attitudes)."""
+        """Telemetry values refused by :mod:`labspec.ranges` (positions, attitudes)."""
 
     # -- telemetry ---------------------------------------------------------------------
     def start(self) -> None:

@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from groundctl.mocap import natnet
-from groundctl.mocap.frames import FrameConvention
 from groundctl.mocap.natnet_client import MocapError
 from groundctl.mocap.source import MocapStats, PoseSample, PoseTracker
+from labspec import natnet
+from labspec.frames import FrameConvention
 
 DEFAULT_PORTS = {"optitrack": natnet.COMMAND_PORT, "vicon": 801, "qualisys": 22222, "vrpn": 3883}
 

@@ -16,10 +16,10 @@ import time
 import numpy as np
 
 from groundctl.control.types import ConfigError
-from groundctl.mocap import natnet
-from groundctl.mocap.frames import FrameConvention
 from groundctl.mocap.source import MocapStats, PoseSample, PoseTracker
-from groundctl.ranges import obeys
+from labspec import natnet
+from labspec.frames import FrameConvention
+from labspec.ranges import obeys
 
 REPLY_QUEUE = 64
 """Replies held for the handshake at most: a server (or anyone) may send more."""
@@ -190,7 +190,7 @@ class NatNetSource:
         qx, qy, qz, qw = body.quaternion
         quaternion = np.array([qw, qx, qy, qz])
         valid = body.tracking_valid
-        if valid:  # the tracker refuses, and counts, a pose outside groundctl.ranges
+        if valid:  # the tracker refuses, and counts, a pose outside labspec.ranges
             with np.errstate(all="ignore"):
                 norm = float(np.linalg.norm(quaternion))
                 unit = quaternion / norm if norm > 0.0 else np.full(4, np.nan)

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from groundctl.mocap.frames import FrameConvention
 from groundctl.mocap.libmocap import MotionCaptureSource
 from groundctl.mocap.natnet_client import NatNetSource, parse_url
 from groundctl.mocap.source import MocapSource
+from labspec.frames import FrameConvention
 
 
 def open_source(

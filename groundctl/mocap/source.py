@@ -18,8 +18,9 @@ from typing import Protocol
 
 import numpy as np
 
-from groundctl.control.types import ConfigError, Vec
-from groundctl.ranges import OutOfRangeError, check, unit_quaternion
+from groundctl.control.filters import VelocityFilter
+from groundctl.control.types import Vec
+from labspec.ranges import OutOfRangeError, check, unit_quaternion
 
 
 @dataclass(frozen=True)
@@ -60,47 +61,8 @@ class MocapStats:
     malformed: int
     """Datagrams that could not be decoded."""
     refused: int = 0
-    """Tracked poses refused by :mod:`groundctl.ranges` (a position no lab has, a
+    """Tracked poses refused by :mod:`labspec.ranges` (a position no lab has, a
     non-finite value): not used, not counted as occlusions."""
-
-
-MIN_DT = 1.0e-4
-"""s: samples closer than this on their clock (10 kHz) are not differenced."""
-
-
-class VelocityFilter:
-    """Velocity by finite difference of positions, low-passed (first order, ``cutoff``).
-
-    For a steady ramp the estimate lags by ``Δt/2 + 1/(2π f_c)``: the half sample of
-    the difference plus the filter's group delay at low frequency (about 9 ms at 120 Hz
-    and the default 20 Hz cutoff).
-    """
-
-    def __init__(self, cutoff_hz: float = 20.0) -> None:
-        if not (math.isfinite(cutoff_hz) and cutoff_hz > 0.0):
-            raise ConfigError(f"velocity cutoff must be > 0 Hz, got {cutoff_hz!r}")
-        self.cutoff_hz = cutoff_hz
-        self.last: tuple[float, Vec] | None = None
-        self.velocity = np.zeros(3)
-
-    def delay(self, dt: float) -> float:
-        return dt / 2 + 1.0 / (2 * math.pi * self.cutoff_hz)
-
-    def reset(self) -> None:
-        self.last = None
-        self.velocity = np.zeros(3)
-
-    def update(self, t: float, position: Vec) -> Vec:
-        if self.last is not None:
-            dt = t - self.last[0]
-            if MIN_DT <= dt < 0.5:  # closer samples (a duplicate, a forged stamp): skipped
-                raw = (position - self.last[1]) / dt
-                alpha = dt / (dt + 1.0 / (2 * math.pi * self.cutoff_hz))
-                self.velocity = self.velocity + alpha * (raw - self.velocity)
-            elif dt >= 0.5:  # a long gap: start over rather than difference across it
-                self.velocity = np.zeros(3)
-        self.last = (t, position.copy())
-        return self.velocity.copy()
 
 
 class PoseTracker:

@@ -25,6 +25,7 @@ import numpy as np
 from groundctl.control import stability
 from groundctl.control.attitude_loop import AttitudeLoopModel
 from groundctl.control.baselines.px4_pid import px4_in_air
+from groundctl.control.filters import VelocityFilter
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.rotations import euler_from_quat
 from groundctl.control.types import (
@@ -39,7 +40,7 @@ from groundctl.link.vehicle import TELEMETRY_COLUMNS, TelemetrySnapshot, Vehicle
 from groundctl.logs.metrics import flight_metrics, tracking_metrics
 from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
 from groundctl.mission.schema import Mission
-from groundctl.mocap.source import MocapSource, PoseSample, VelocityFilter
+from groundctl.mocap.source import MocapSource, PoseSample
 from groundctl.runtime.guard import guard_reason
 
 ONBOARD = "px4-position"

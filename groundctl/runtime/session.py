@@ -293,7 +293,7 @@ class FlightSetup:
 
 def known_vehicle(mission: Mission, setup: FlightSetup) -> tuple[KnownModel, VehicleModel | None]:
     """The outer loop's model and the vehicle file it came from (if any)."""
-    from sim_bridge.dynamics.vehicle import load_vehicle
+    from labspec.vehicle import load_vehicle
 
     chosen = setup.vehicle_model
     if chosen is None and mission.vehicle_model is not None:

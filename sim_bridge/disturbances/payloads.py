@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundctl.control.types import ConfigError, Vec
+from labspec.vehicle import ROTOR_SPIN, Vehicle
 from sim_bridge.dynamics.quadrotor import Airframe
-from sim_bridge.dynamics.vehicle import ROTOR_SPIN, Vehicle
 
 Triple = tuple[float, float, float]
 

@@ -35,7 +35,7 @@ from groundctl.control.rotations import (
     rotation_from_quat,
 )
 from groundctl.control.types import ConfigError, Vec
-from sim_bridge.dynamics.vehicle import Vehicle
+from labspec.vehicle import Vehicle
 from sim_bridge.inner.mixer import MIX_SIGNS, mix
 
 KINDS = {"cfo": 0, "ieso": 1, "px4": 2}

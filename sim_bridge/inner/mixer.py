@@ -2,7 +2,7 @@
 
 Each channel is scaled by its power coefficient ``ε`` (Table 4) into throttle units and
 distributed with the signs of the X allocation (motor order of
-:mod:`sim_bridge.dynamics.vehicle`). Saturation keeps attitude authority first, as
+:mod:`labspec.vehicle`). Saturation keeps attitude authority first, as
 PX4's mixer does: roll/pitch are scaled down only if their spread alone exceeds the
 throttle range, then yaw is reduced, then the collective is shifted into range.
 """

@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from labspec.px4_params import ParamTable
 from sim_bridge.mavlink import modes
 from sim_bridge.mavlink.modes import FlightMode
-from sim_bridge.mavlink.params import ParamTable
 
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO = 0, 1, 2, 3, 4, 5, 6

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundctl.control.types import Vec
-from groundctl.ranges import check, unit_quaternion
+from labspec.ranges import check, unit_quaternion
 
 ROLL_RATE_IGNORE, PITCH_RATE_IGNORE, YAW_RATE_IGNORE = 1, 2, 4
 THRUST_BODY_SET, THROTTLE_IGNORE, ATTITUDE_IGNORE = 32, 64, 128

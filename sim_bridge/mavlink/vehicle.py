@@ -28,7 +28,16 @@ from groundctl.control.rotations import (
     rotation_from_quat,
 )
 from groundctl.control.types import ConfigError, G, OutputLimits, Reference, VehicleState
-from groundctl.ranges import OutOfRangeError, check, unit_quaternion
+from labspec.px4_params import (
+    AXES,
+    DISTURBANCE_PARAMS,
+    INT32,
+    PARAM_BY_NAME,
+    ParamTable,
+    decode_value,
+    encode_value,
+)
+from labspec.ranges import OutOfRangeError, check, unit_quaternion
 from sim_bridge.inner.attitude import InnerLoopConfig, PX4AttitudeGains, inner_gains
 from sim_bridge.mavlink import modes
 from sim_bridge.mavlink.commander import (
@@ -45,15 +54,6 @@ from sim_bridge.mavlink.commander import (
 )
 from sim_bridge.mavlink.estimator import Estimate, PositionEstimator, VisionSample
 from sim_bridge.mavlink.modes import FlightMode
-from sim_bridge.mavlink.params import (
-    AXES,
-    DISTURBANCE_PARAMS,
-    INT32,
-    PARAM_BY_NAME,
-    ParamTable,
-    decode_value,
-    encode_value,
-)
 from sim_bridge.mavlink.setpoints import (
     AttitudeTarget,
     PositionTarget,

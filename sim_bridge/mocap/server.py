@@ -26,8 +26,8 @@ import numpy as np
 
 from groundctl.control.rotations import quat_multiply
 from groundctl.control.types import ConfigError, Vec
-from groundctl.mocap import natnet
-from groundctl.mocap.frames import FrameConvention
+from labspec import natnet
+from labspec.frames import FrameConvention
 from sim_bridge.sim import MocapModel
 
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from groundctl.control.attitude_loop import AttitudeLoopModel
+from groundctl.control.filters import VelocityFilter
 from groundctl.control.registry import make_config, make_controller
 from groundctl.control.stability import (
     LoopResponse,
@@ -18,7 +19,6 @@ from groundctl.control.stability import (
     suggest,
 )
 from groundctl.control.types import KnownModel
-from groundctl.mocap.source import VelocityFilter
 
 MODEL = KnownModel(mass=2.0, max_thrust=40.0)
 EXACT = MeasurementPath(pose_rate_hz=1000.0, pose_latency=0.0, attitude_latency=0.0,

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from groundctl.control.rotations import euler_from_quat
-from groundctl.mocap.frames import FrameConvention
 from groundctl.mocap.libmocap import MotionCaptureSource
 from groundctl.mocap.natnet_client import NatNetSource
+from labspec.frames import FrameConvention
 from tests.e2e.conftest import first, free_udp_port, mavsdk_system, run
 
 pytestmark = pytest.mark.timeout(600)

@@ -16,8 +16,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundctl.link.vehicle import TelemetryPoseSource, VehicleLink
-from groundctl.ranges import obeys
 from groundctl.runtime.session import connect
+from labspec.ranges import obeys
 from tests.e2e.conftest import free_udp_port
 from tests.fuzz.conftest import FIGURES
 from tests.fuzz.test_mavlink_into_sim_bridge import base_fields, extreme_values, fields_of

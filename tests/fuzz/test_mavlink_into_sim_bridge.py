@@ -18,8 +18,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from groundctl.ranges import obeys
-from sim_bridge.mavlink.params import PX4_PARAMS
+from labspec.px4_params import PX4_PARAMS
+from labspec.ranges import obeys
 from sim_bridge.mavlink.vehicle import STATUSTEXT_BURST, STATUSTEXT_RATE, PX4Vehicle
 from tests.e2e.conftest import command, recv
 from tests.e2e.test_fuzz import frames
@@ -87,7 +87,7 @@ def extreme_messages() -> Iterator[tuple[Any, str | None]]:
 
 
 def expected_vision_refusals() -> int:
-    """VISION_POSITION_ESTIMATEs among the extremes that groundctl.ranges refuses."""
+    """VISION_POSITION_ESTIMATEs among the extremes that labspec.ranges refuses."""
     count = 0
     for msg, field in extreme_messages():
         if msg.get_type() != "VISION_POSITION_ESTIMATE":

@@ -15,9 +15,9 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from groundctl.mocap import natnet
 from groundctl.mocap.natnet_client import NatNetSource
-from groundctl.ranges import obeys
+from labspec import natnet
+from labspec.ranges import obeys
 from tests.fuzz.conftest import DATAGRAMS, FIGURES, rss_mb
 from tests.mocap.test_natnet import POSE, serve
 
@@ -29,7 +29,7 @@ UINT64 = [0, 2**64 - 1]
 
 def extreme_frames(body_id: int) -> Iterator[tuple[natnet.Frame, bool]]:
     """One field at a time at each extreme of its type, for the tracked body: (frame,
-    whether groundctl.ranges refuses its pose — decoded, tracked and finite, but out of
+    whether labspec.ranges refuses its pose — decoded, tracked and finite, but out of
     range)."""
     position, quaternion = (0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0)
 

@@ -172,7 +172,7 @@ def test_sim_bridges_px4_loop_reproduces_px4s_measured_attitude_response(lab, tm
 def test_lab_params_sets_a_px4_up_for_a_mocap_lab(gps_lab):
     """``groundctl lab-params --set`` on a PX4 still on its GPS defaults: every value of
     the table reads back from PX4 itself."""
-    from groundctl.link.lab_params import VISION_LAB
+    from labspec.lab_params import VISION_LAB
 
     result = subprocess.run(
         [sys.executable, "-m", "groundctl.cli", "lab-params", "--set", "--connect",

@@ -11,7 +11,7 @@ import pytest
 from groundctl.control.registry import CONTROLLERS, make_config, make_controller
 from groundctl.mission.schema import MissionError, load_mission, parse_mission
 from groundctl.mission.trajectory import MIN_JERK_PEAK, Move
-from sim_bridge.dynamics.vehicle import PRESETS
+from labspec.vehicle import PRESETS
 from sim_bridge.sim import Simulation, SimulationConfig
 
 GOOD = """

@@ -7,7 +7,7 @@ import pytest
 
 from groundctl.control.rotations import euler_from_quat, quat_from_euler
 from groundctl.control.types import ConfigError
-from groundctl.mocap.frames import FrameConvention
+from labspec.frames import FrameConvention
 
 
 def axis_angle(axis, angle):

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from groundctl.control.rotations import quat_from_euler
-from groundctl.mocap import natnet
 from groundctl.mocap.natnet_client import MocapError, NatNetSource
+from labspec import natnet
 from sim_bridge.mocap.server import MocapOptions, NatNetServer
 from tests.e2e.conftest import free_udp_port
 

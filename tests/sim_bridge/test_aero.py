@@ -8,10 +8,10 @@ import pytest
 
 from groundctl.control.registry import make_config, make_controller
 from groundctl.control.types import G, Reference
+from labspec.vehicle import PRESETS
 from sim_bridge.disturbances.payloads import airframe
 from sim_bridge.disturbances.wind import ConstantWind
 from sim_bridge.dynamics import quadrotor as body
-from sim_bridge.dynamics.vehicle import PRESETS
 from sim_bridge.sim import Simulation, SimulationConfig
 
 STANDARD = PRESETS["standard"]

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from groundctl.control.types import G
+from labspec.vehicle import PRESETS
 from sim_bridge.disturbances.payloads import RigidPayload, airframe
 from sim_bridge.dynamics import quadrotor as body
-from sim_bridge.dynamics.vehicle import PRESETS
 from sim_bridge.sim import Setpoint, Simulation, SimulationConfig, hover_setpoint
 
 STANDARD = PRESETS["standard"]

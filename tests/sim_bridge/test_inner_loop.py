@@ -8,8 +8,8 @@ import pytest
 
 from groundctl.control.attitude import AttitudeMCPCC, AttitudeMCPCCConfig
 from groundctl.control.types import ConfigError, G
+from labspec.vehicle import PRESETS, ROTOR_DIRECTIONS, ROTOR_SPIN
 from sim_bridge.disturbances.payloads import SlungPayload, midpoint_of_motors_1_4
-from sim_bridge.dynamics.vehicle import PRESETS, ROTOR_DIRECTIONS, ROTOR_SPIN
 from sim_bridge.inner.attitude import PAPER_HORIZONTAL_RATIO, InnerLoopConfig, PX4AttitudeGains
 from sim_bridge.inner.mixer import (
     MIX_SIGNS,

@@ -11,7 +11,7 @@ from groundctl.bench.design_model import circle
 from groundctl.control.registry import make_controller
 from groundctl.mission.schema import load_mission
 from groundctl.mission.vehicle_model import VehicleModel
-from sim_bridge.dynamics.vehicle import PRESETS
+from labspec.vehicle import PRESETS
 from sim_bridge.inner.attitude import InnerLoopConfig
 from sim_bridge.sim import MocapModel, Simulation, SimulationConfig
 

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from groundctl.control.types import G
+from labspec.vehicle import PRESETS
 from sim_bridge.disturbances.payloads import (
     RigidPayload,
     SlungPayload,
     airframe,
     midpoint_of_motors_1_4,
 )
-from sim_bridge.dynamics.vehicle import PRESETS
 from sim_bridge.sim import (
     AttachPayload,
     ReleasePayload,

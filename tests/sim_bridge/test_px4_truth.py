@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from groundctl.link.lab_params import VISION_LAB, qgc_parameter_file
+from labspec.lab_params import VISION_LAB, qgc_parameter_file
 from sim_bridge.px4_lab import SIH_IMU, lab_parameters
 from sim_bridge.px4_truth import EARTH_RADIUS, GeodeticOrigin, QuantisedPositionFilter
 

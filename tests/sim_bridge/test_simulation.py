@@ -8,9 +8,9 @@ import pytest
 
 from groundctl.control.registry import make_config, make_controller
 from groundctl.control.types import ConfigError, Reference
+from labspec.vehicle import PRESETS
 from sim_bridge.disturbances.payloads import SlungPayload
 from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet
-from sim_bridge.dynamics.vehicle import PRESETS
 from sim_bridge.sim import (
     MocapModel,
     MotorFault,

@@ -10,10 +10,10 @@ import pytest
 
 from groundctl.control.rotations import quat_from_euler, rotation_from_quat
 from groundctl.control.types import ConfigError, G
+from labspec.vehicle import PRESETS
 from sim_bridge.disturbances.payloads import SlungPayload, airframe
 from sim_bridge.disturbances.wind import Dryden, WindTunnel
 from sim_bridge.dynamics import quadrotor as body
-from sim_bridge.dynamics.vehicle import PRESETS
 from sim_bridge.sim import Setpoint, Simulation, SimulationConfig
 
 TUNNEL_VEHICLE = PRESETS["wind-tunnel"]

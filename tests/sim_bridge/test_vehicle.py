@@ -5,7 +5,7 @@ import math
 import pytest
 
 from groundctl.control.types import ConfigError, G
-from sim_bridge.dynamics.vehicle import PRESETS, load_vehicle
+from labspec.vehicle import PRESETS, load_vehicle
 
 
 def test_presets_are_the_papers_airframes_hovering_mid_throttle():

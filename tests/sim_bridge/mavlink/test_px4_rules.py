@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from groundctl.control.types import ConfigError
-from groundctl.ranges import OutOfRangeError
+from labspec.px4_params import INT32, REAL32, ParamTable, decode_value, encode_value
+from labspec.ranges import OutOfRangeError
 from sim_bridge.mavlink import modes
 from sim_bridge.mavlink.commander import (
     ACCEPTED,
@@ -15,7 +16,6 @@ from sim_bridge.mavlink.commander import (
     Commander,
     Health,
 )
-from sim_bridge.mavlink.params import INT32, REAL32, ParamTable, decode_value, encode_value
 from sim_bridge.mavlink.setpoints import (
     ATTITUDE_IGNORE,
     THROTTLE_IGNORE,
