@@ -178,20 +178,25 @@ def format_flight_table(results: list[Any]) -> str:
     nan = float("nan")
     lines = [
         f"{'controller':<12} {'observer':<9} {'RMSE m':>7} {'MAE x,y,z m':>20} "
-        f"{'max |e| x,y,z m':>20} {'late p50/p99 ms':>15} {'mocap Hz':>8}  result"
+        f"{'max |e| x,y,z m':>20} {'late p50/p99 ms':>15} {'mocap→sp p50/p99 ms':>19} "
+        f"{'sp→vehicle p50/p99 ms':>21} {'mocap Hz':>8}  result"
     ]
     for r in results:
         m = r.metrics
         mae = ",".join(f"{v:.3f}" for v in m.get("mae_m", [nan] * 3))
         peak = ",".join(f"{v:.3f}" for v in m.get("max_err_m", [nan] * 3))
-        late = f"{m.get('loop_late_p50_ms', nan):.1f} / {m.get('loop_late_p99_ms', nan):.1f}"
+        late = f"{m.get('loop_late_p50_ms', nan):.2f} / {m.get('loop_late_p99_ms', nan):.2f}"
+        to_sp = (f"{m.get('mocap_to_setpoint_p50_ms', nan):.3f} / "
+                 f"{m.get('mocap_to_setpoint_p99_ms', nan):.3f}")  # fmt: skip
+        to_vehicle = (f"{m.get('setpoint_to_vehicle_p50_ms', nan):.3f} / "
+                      f"{m.get('setpoint_to_vehicle_p99_ms', nan):.3f}")  # fmt: skip
         outcome = r.reason if r.completed else f"LOST: {r.reason}"
         if r.completed and "success" in m:
             outcome += "" if m["success"] else " (missed the success criteria)"
         lines.append(
             f"{m.get('controller', '?'):<12} {m.get('observer_input', '?'):<9} "
             f"{m.get('rmse_m', nan):7.4f} {mae:>20} {peak:>20} "
-            f"{late:>15} {m.get('mocap_rate_hz', nan):8.1f}  {outcome}"
+            f"{late:>15} {to_sp:>19} {to_vehicle:>21} {m.get('mocap_rate_hz', nan):8.1f}  {outcome}"
         )
         if "witness_rmse_m" in m:  # the telemetry pose's flight, as mocap saw it
             mae = ",".join(f"{v:.3f}" for v in m["witness_mae_m"])
@@ -212,6 +217,7 @@ def _setup(args: argparse.Namespace) -> Any:
         sim=args.sim, connect_url=args.connect, mocap_url=args.mocap,
         log_root=Path(args.log_dir), position_source=args.position_source, inner=args.inner,
         sim_vehicle=args.vehicle, force=getattr(args, "force", False),
+        tick=getattr(args, "tick", "auto"),
         vehicle_model=load_vehicle_model(args.model) if args.model else None,
     )  # fmt: skip
 
@@ -536,6 +542,12 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument(
         "--controllers", type=lambda text: _controller_list(text, (ONBOARD,)), default=None,
         help="comma-separated controllers, one flight each",
+    )  # fmt: skip
+    fly.add_argument(
+        "--tick", choices=("auto", "mocap", "fixed"), default="auto",
+        help="run the controller on every new pose as it is decoded (mocap), or at the "
+        "mission's rate on precise deadlines (fixed); auto: mocap where mocap is the pose "
+        "source and the controller's rate is not above the pose rate",
     )  # fmt: skip
     fly.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
     fly.add_argument(

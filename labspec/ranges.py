@@ -16,7 +16,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
 from groundctl.control.types import Vec
 
@@ -53,33 +52,42 @@ class OutOfRangeError(ValueError):
         super().__init__(f"{what}: {quantity} {shown} outside [{r.low:g}, {r.high:g}] {r.unit}")
 
 
-def _breaks(quantity: str, array: Vec) -> npt.NDArray[np.bool_]:
-    """Per value: whether it breaks ``quantity``'s rule (non-finite or outside)."""
+def _first_broken(quantity: str, values: list[float]) -> float | None:
+    """The first of ``values`` that breaks ``quantity``'s rule (a NaN fails every
+    comparison, an infinity the bounds), or None. Plain Python: the values are a pose or
+    a setpoint, a handful of numbers, and this runs on every frame's way to the loop."""
     r = RANGES[quantity]
-    return ~(np.isfinite(array) & (array >= r.low) & (array <= r.high))
+    low, high = r.low, r.high
+    for value in values:
+        if not low <= value <= high:
+            return value
+    return None
 
 
 def check(quantity: str, values: Iterable[float] | float, what: str) -> Vec:
     """``values`` as a float array if every one obeys ``quantity``'s rule, else
     :class:`OutOfRangeError` for the first that does not."""
     array = np.atleast_1d(np.asarray(values, dtype=np.float64))
-    bad = _breaks(quantity, array)
-    if np.any(bad):
-        raise OutOfRangeError(what, quantity, float(array[np.argmax(bad)]))
+    broken = _first_broken(quantity, array.ravel().tolist())
+    if broken is not None:
+        raise OutOfRangeError(what, quantity, broken)
     return array
 
 
 def unit_quaternion(q: Iterable[float], what: str) -> Vec:
     """``q`` normalised, if it is finite and its norm obeys the rule."""
     quat = np.asarray(list(q), dtype=np.float64)
-    if not np.all(np.isfinite(quat)):
+    values = quat.ravel().tolist()
+    if not all(math.isfinite(v) for v in values):
         raise OutOfRangeError(what, "quaternion norm", math.nan)
-    norm = float(np.linalg.norm(quat))
-    check("quaternion norm", norm, what)
+    norm = math.sqrt(sum(v * v for v in values))
+    if _first_broken("quaternion norm", [norm]) is not None:
+        raise OutOfRangeError(what, "quaternion norm", norm)
     result: Vec = quat / norm
     return result
 
 
 def obeys(quantity: str, values: Iterable[float] | float) -> bool:
     """Whether every one of ``values`` obeys ``quantity``'s rule."""
-    return not bool(np.any(_breaks(quantity, np.asarray(values, dtype=np.float64))))
+    array = np.asarray(values, dtype=np.float64)
+    return _first_broken(quantity, array.ravel().tolist()) is None

@@ -193,7 +193,45 @@ def build_parser() -> argparse.ArgumentParser:
         help="stop as soon as process PID, which started this one, has ended, however it "
         "ended (groundctl --sim and the console pass their own)",
     )
+    run.add_argument(
+        "--nice",
+        type=_niceness,
+        default=0,
+        metavar="N",
+        help="run N steps below normal priority, 0-19 (groundctl --sim passes 10: on a "
+        "2-core machine the flight loop must not wait for the simulator)",
+    )
+    links.add_argument(
+        "--setpoint-receipts",
+        type=_loopback_address,
+        metavar="HOST:PORT",
+        help="send each attitude setpoint's arrival time there (groundctl --sim logs "
+        "setpoint → vehicle latency with it)",
+    )
     return parser
+
+
+def _niceness(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 0 <= value <= 19:
+        raise argparse.ArgumentTypeError(f"{value} is outside 0-19")
+    return value
+
+
+def _loopback_address(text: str) -> tuple[str, int]:
+    host, colon, port = text.rpartition(":")
+    if not colon or not host:
+        raise argparse.ArgumentTypeError(f"{text!r}: use HOST:PORT, e.g. 127.0.0.1:24550")
+    try:
+        number = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: port {port!r} is not a number") from None
+    if not 0 < number < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r}: port {number} is outside 1-65535")
+    return host, number
 
 
 def _simulation(args: argparse.Namespace) -> SimulationConfig:
@@ -307,6 +345,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.parent_pid is not None:
         _watch_owner(args.parent_pid)
+    if args.nice:
+        os.nice(args.nice)
     print(
         "sim-bridge: preparing the simulator (the first run on a machine compiles it)",
         file=sys.stderr,
@@ -323,6 +363,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             speed=args.speed,
             params=dict(args.param),
             seed=args.seed,
+            receipts=args.setpoint_receipts,
         )
         vehicle = PX4Vehicle(options)
     except ConfigError as err:

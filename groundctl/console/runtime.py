@@ -28,6 +28,7 @@ from groundctl.mocap.source import MocapStats
 from groundctl.runtime.flight import FlightControls, FlightOptions, FlightResult, TickRecord, fly
 from groundctl.runtime.session import (
     FlightSetup,
+    SimBridgeLink,
     VehicleSession,
     known_vehicle,
     sim_bridge,
@@ -141,7 +142,7 @@ class ConsoleRuntime:
         self.connecting = False
         self._exit: contextlib.AsyncExitStack | None = None
         self._sim: contextlib.ExitStack | None = None
-        self._sim_urls: tuple[str, str | None] = ("", None)
+        self._sim_urls = SimBridgeLink("", None, 0)
         self._lock = threading.Lock()
         self._event_lock = threading.Lock()
         self._event_count = 0
@@ -206,7 +207,7 @@ class ConsoleRuntime:
                 )
                 self._sim = sim
             if self._sim is not None:
-                connect_url, mocap_url = self._sim_urls
+                connect_url, mocap_url = self._sim_urls.mavlink, self._sim_urls.mocap
             self.say(f"connecting to {connect_url}, pose from {self.position_source}")
             stack = contextlib.AsyncExitStack()
             self.session = await stack.enter_async_context(
@@ -342,6 +343,7 @@ class ConsoleRuntime:
         options = FlightOptions(
             controller, self.position_source, apply_disturbances=self.sim_vehicle is not None,
             attitude_loop=vehicle_file.attitude_loop if vehicle_file is not None else None,
+            receipts_port=self._sim_urls.receipts_port if self._sim is not None else None,
         )  # fmt: skip
         link = session.link
 

@@ -154,3 +154,17 @@ class EulerBlock:
                 f"{self.block}: step dt = {dt!r} s outside (0, {self.max_dt:.4g}) s, "
                 "the forward-Euler stability bound of its poles"
             )
+
+
+def euler_step_bound(owner: object, depth: int = 3) -> float:
+    """The longest step (s) every :class:`EulerBlock` held by ``owner`` (in its
+    attributes, ``depth`` levels down) takes within its forward-Euler stability bound;
+    inf if it holds none. A loop that steps by the measured interval keeps below it."""
+    if isinstance(owner, EulerBlock):
+        return owner.max_dt
+    if depth == 0 or not hasattr(owner, "__dict__"):
+        return math.inf
+    return min(
+        (euler_step_bound(value, depth - 1) for value in vars(owner).values()),
+        default=math.inf,
+    )

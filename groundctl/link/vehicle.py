@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from groundctl.control.types import Vec
+from groundctl.control.types import ConfigError, Vec
 from groundctl.mocap.source import MocapStats, PoseSample
 from labspec.ranges import obeys
 
@@ -385,6 +385,10 @@ class TelemetryPoseSource:
             malformed=0,
             refused=self.link.refused,
         )
+
+    def on_pose(self, listener: Callable[[PoseSample], None]) -> Callable[[], None]:
+        """Not offered: the control loop ticks on its own timer with this source."""
+        raise ConfigError("ticking on new poses needs a mocap pose source (--tick fixed)")
 
     async def stop(self) -> None:
         return None

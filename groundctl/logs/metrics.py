@@ -37,9 +37,10 @@ def flight_metrics(
     ticks: dict[str, Vec], window: tuple[float, float], period: float
 ) -> dict[str, object]:
     """Tracking metrics over ``window`` (s of mission time) plus the control loop's
-    timing (``tick_late``: how late each tick ran, s) and the pose stream's age and rate,
-    all recomputable from ``ticks.csv``. Ticks on which the guard tripped carry no
-    setpoint and are left out of the tracking figures."""
+    timing (``tick_late``: how late each tick ran, s), the pose stream's age and rate, and
+    the latency from a pose's arrival to its setpoint's hand-off to MAVSDK and on to the
+    vehicle (where it reported receipt), all recomputable from ``ticks.csv``. Ticks on
+    which the guard tripped carry no setpoint and are left out of the tracking figures."""
     t = np.asarray(ticks["t"])
     flown = np.asarray(ticks["guard_tripped"]) < 0.5 if len(t) else np.zeros(0, bool)
     position = np.column_stack([ticks["x"], ticks["y"], ticks["z"]])[flown]
@@ -52,8 +53,24 @@ def flight_metrics(
     def percentile(values: Vec, q: float, scale: float = 1e3) -> float:
         return float(np.percentile(values, q) * scale) if len(values) else math.nan
 
+    def column(name: str) -> Vec:
+        values = ticks.get(name)
+        return np.full(len(t), np.nan) if values is None else np.asarray(values, dtype=float)
+
+    handoff = column("setpoint_handoff")[flown]
+    to_setpoint = handoff - column("pose_arrival")[flown]
+    to_vehicle = column("vehicle_received")[flown] - handoff
+    to_setpoint, to_vehicle = (
+        to_setpoint[np.isfinite(to_setpoint)],
+        to_vehicle[np.isfinite(to_vehicle)],
+    )
     metrics |= {
         "window_s": [float(window[0]), float(window[1])],
+        "mocap_to_setpoint_p50_ms": percentile(to_setpoint, 50),
+        "mocap_to_setpoint_p99_ms": percentile(to_setpoint, 99),
+        "setpoint_to_vehicle_p50_ms": percentile(to_vehicle, 50),
+        "setpoint_to_vehicle_p99_ms": percentile(to_vehicle, 99),
+        "setpoints_received": len(to_vehicle),
         "ticks": len(late),
         "loop_late_p50_ms": percentile(late, 50),
         "loop_late_p99_ms": percentile(late, 99),

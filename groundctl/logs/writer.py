@@ -23,7 +23,7 @@ TICK_COLUMNS = [
     "vref_x", "vref_y", "vref_z",
     "sp_roll", "sp_pitch", "sp_yaw", "sp_thrust", "tilt_limited", "thrust_limited",
     "tick_late", "step_us", "guard_tripped", "vehicle_roll", "vehicle_pitch", "pose_latency",
-    "logged_at",
+    "step_dt", "pose_arrival", "setpoint_handoff", "vehicle_received", "logged_at",
 ]  # fmt: skip
 """Per tick: mission time (s), mocap sample age (s), rate (Hz) and validity, estimate
 (NED m, m/s; Euler rad), reference and its derivatives, error, controller internals
@@ -31,8 +31,11 @@ TICK_COLUMNS = [
 thrust) and its clamps, how late the tick ran (s), the controller's step cost (µs),
 whether the guard tripped on this tick, the autopilot's own roll and pitch (rad, NaN
 when none is fresh) and the pose's source latency (exposure → transmit, s, NaN when the
-protocol does not say), and when the row was written (s, CLOCK_MONOTONIC: the same clock
-for every process on the machine, so a crash's loss can be measured from outside)."""
+protocol does not say), the step the controller took (s: the measured pose interval when
+it ticks on mocap), and four CLOCK_MONOTONIC times (s; the same clock for every process on
+the machine): when the pose arrived, when its setpoint was handed to MAVSDK, when the
+vehicle read it off its socket (sim-bridge's receipt in loopback, NaN otherwise) and when
+the row was written (so a crash's loss can be measured from outside)."""
 
 
 class FlightLog:

@@ -17,6 +17,7 @@ import asyncio
 import socket
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -139,6 +140,9 @@ class MotionCaptureSource:
 
     def stats(self) -> MocapStats:
         return self.tracker.stats()
+
+    def on_pose(self, listener: Callable[[PoseSample], None]) -> Callable[[], None]:
+        return self.tracker.subscribe(listener)
 
     async def stop(self) -> None:
         self.running = False  # the worker ends after its next frame (it cannot be woken)

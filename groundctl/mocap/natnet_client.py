@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import socket
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -211,6 +212,9 @@ class NatNetSource:
 
     def stats(self) -> MocapStats:
         return self.tracker.stats()
+
+    def on_pose(self, listener: Callable[[PoseSample], None]) -> Callable[[], None]:
+        return self.tracker.subscribe(listener)
 
 
 def parse_url(url: str) -> tuple[str, str, int | None]:

@@ -133,6 +133,19 @@ class PoseTracker:
             listener(sample)
         return sample
 
+    def subscribe(self, listener: Callable[[PoseSample], None]) -> Callable[[], None]:
+        """Call ``listener`` with every sample as it is added (on the decoding thread);
+        returns what unsubscribes it."""
+        with self.lock:
+            self.listeners.append(listener)
+
+        def unsubscribe() -> None:
+            with self.lock:
+                if listener in self.listeners:
+                    self.listeners.remove(listener)
+
+        return unsubscribe
+
     def stats(self, now: float | None = None) -> MocapStats:
         now = time.monotonic() if now is None else now
         with self.lock:
@@ -168,5 +181,10 @@ class MocapSource(Protocol):
     def latest(self) -> PoseSample | None: ...
 
     def stats(self) -> MocapStats: ...
+
+    def on_pose(self, listener: Callable[[PoseSample], None]) -> Callable[[], None]:
+        """Call ``listener`` with every new sample the moment it is decoded (the control
+        loop's tick on mocap); returns what unsubscribes it."""
+        ...
 
     async def stop(self) -> None: ...

@@ -26,6 +26,7 @@ from groundctl.control import stability
 from groundctl.control.attitude_loop import AttitudeLoopModel
 from groundctl.control.baselines.px4_pid import px4_in_air
 from groundctl.control.filters import VelocityFilter
+from groundctl.control.poles import euler_step_bound
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.rotations import euler_from_quat
 from groundctl.control.types import (
@@ -36,12 +37,14 @@ from groundctl.control.types import (
     Vec,
     VehicleState,
 )
+from groundctl.link.receipts import ReceiptListener
 from groundctl.link.vehicle import TELEMETRY_COLUMNS, TelemetrySnapshot, VehicleLink
 from groundctl.logs.metrics import flight_metrics, tracking_metrics
 from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
 from groundctl.mission.schema import Mission
 from groundctl.mocap.source import MocapSource, PoseSample
 from groundctl.runtime.guard import guard_reason
+from groundctl.runtime.timing import DeadlineTimer, PoseWakeup
 
 ONBOARD = "px4-position"
 """Not a groundctl controller: the mission's reference streamed as position + velocity
@@ -55,6 +58,41 @@ reason): a health check that fails for a moment as EKF2 takes up the vision stre
 MAX_CATCH_UP = 5
 """Missed ticks run back to back after a stall (the controllers' observers and
 differentiators assume a fixed step); beyond this the schedule is re-phased."""
+
+
+TICK_MODES = ("auto", "mocap", "fixed")
+STEP_BOUNDS = (0.25, 2.5)
+"""On mocap ticks, the step each observer takes is the measured pose interval bounded to
+these multiples of the nominal one (a duplicate frame, a gap): the guard judges gaps by
+the pose's age, the observers never integrate across one as if nothing happened."""
+POSE_WAIT = 3.0
+"""On mocap ticks, nominal intervals without a pose before the guard looks anyway."""
+
+
+def tick_mode(
+    requested: str, position_source: str, onboard: bool, controller_rate: float, pose_rate: float
+) -> tuple[str, str]:
+    """``(mode, why)``: how the loop is driven, said in the flight's events."""
+    if requested == "fixed":
+        return "fixed", "asked for"
+    if requested == "mocap":
+        if onboard:
+            raise ConfigError(
+                f"{ONBOARD} streams the mission's reference: it ticks at a fixed rate"
+            )
+        return "mocap", "asked for"
+    if position_source != "mocap":
+        return "fixed", "the pose comes from telemetry"
+    if onboard:
+        return "fixed", f"{ONBOARD} streams the reference"
+    if pose_rate <= 0:
+        return "fixed", "no pose rate measured yet"
+    if controller_rate > 1.05 * pose_rate:
+        return "fixed", (
+            f"the controller runs at {controller_rate:g} Hz, faster than the "
+            f"{pose_rate:.0f} Hz pose stream"
+        )
+    return "mocap", f"a new pose at {pose_rate:.0f} Hz"
 
 
 class FlightRefusedError(RuntimeError):
@@ -119,12 +157,24 @@ class FlightOptions:
     before arming (:mod:`groundctl.control.stability`)."""
     force: bool = False
     """Fly even if the stability check predicts too little margin."""
+    tick: str = "auto"
+    """``mocap``: one controller step per new pose, the moment it is decoded, every
+    observer stepping by the measured interval; ``fixed``: the mission's rate on precise
+    deadlines; ``auto``: ``mocap`` where mocap is the pose source and the controller's
+    rate is not above the pose rate (:func:`tick_mode`)."""
+    receipts_port: int | None = None
+    """Loopback UDP port on which sim-bridge reports when each setpoint arrived
+    (``--sim``): the setpoint → vehicle latency in ticks.csv."""
 
     def __post_init__(self) -> None:
         if self.position_source not in ("mocap", "telemetry"):
             raise ConfigError(
                 f"position source must be mocap or telemetry, got {self.position_source!r}"
             )
+        if self.tick not in TICK_MODES:
+            raise ConfigError(f"tick must be one of {', '.join(TICK_MODES)}, got {self.tick!r}")
+        if self.tick == "mocap" and self.position_source != "mocap":
+            raise ConfigError("ticking on new poses needs mocap as the pose source")
         if not (math.isfinite(self.disarm_timeout) and self.disarm_timeout > 0):
             raise ConfigError(f"disarm_timeout must be > 0 s, got {self.disarm_timeout!r}")
 
@@ -178,8 +228,17 @@ async def fly(
     onboard = name == ONBOARD
     config = None if onboard else mission.config_for(name)
     rate = mission.rate_hz or (100.0 if onboard else controller_spec(name).rate_hz)
+    pose_rate = source.stats().rate_hz
+    spec_rate = 100.0 if onboard else controller_spec(name).rate_hz
+    mode, why = tick_mode(opts.tick, opts.position_source, onboard, spec_rate, pose_rate)
+    on_mocap = mode == "mocap"
+    if on_mocap:
+        rate = pose_rate
     dt = 1.0 / rate
     controller = None if onboard else make_controller(name, model, dt, config)
+    step_bounds = (STEP_BOUNDS[0] * dt, STEP_BOUNDS[1] * dt)
+    if controller is not None:
+        step_bounds = (step_bounds[0], min(step_bounds[1], 0.9 * euler_step_bound(controller)))
     guard = mission.guard
     rate_window = guard.telemetry_rate_window if opts.position_source == "telemetry" else None
 
@@ -189,7 +248,8 @@ async def fly(
     except OSError:
         log.event(f"mission file {mission.source} could not be copied")
     log.write_text(
-        "config.json", json.dumps(_config_record(mission, name, config, rate, opts), indent=2)
+        "config.json",
+        json.dumps(_config_record(mission, name, config, rate, opts) | {"tick": mode}, indent=2),
     )
     telemetry_csv = CsvStream(log.folder / "telemetry.csv", TELEMETRY_COLUMNS)
     witness_csv = CsvStream(log.folder / "witness.csv", WITNESS_COLUMNS) if witness else None
@@ -221,6 +281,7 @@ async def fly(
     link.on_position = on_telemetry
     tell(
         f"mission {mission.source}, controller {name} at {rate:g} Hz "
+        f"({'on every new pose' if on_mocap else 'fixed rate'}: {why}) "
         f"({'mission' if name in mission.controller_configs else 'published'} gains), "
         f"pose from {opts.position_source}"
     )
@@ -230,7 +291,18 @@ async def fly(
     unanswered: list[asyncio.Future[Any]] = []
     reason: str | None = None
     window = mission.tracking_window()
+    timer = DeadlineTimer()
+    receipts = None if opts.receipts_port is None else ReceiptListener(opts.receipts_port)
+    rows = TickRows(log)
+    unsubscribe: Callable[[], None] = _nothing
     try:
+        if receipts is not None:
+            try:
+                await receipts.start()
+            except OSError as err:
+                tell(f"setpoint receipts: cannot listen on port {opts.receipts_port}: {err}")
+                receipts = None
+            rows.receipts = receipts
         if opts.attitude_loop is not None and not onboard:  # before arming
             await asyncio.to_thread(_check_margins, name, config, model, rate, opts, source, tell)
         sample = source.latest()
@@ -259,17 +331,43 @@ async def fly(
         streaming = True
         schedule = list(mission.disturbances) if opts.apply_disturbances else []
         changes: list[asyncio.Future[None]] = []
+        wakeup = PoseWakeup(asyncio.get_running_loop())
+        if on_mocap:
+            unsubscribe = source.on_pose(wakeup)
+        tell(f"loop: {'a tick per new pose' if on_mocap else f'{rate:g} Hz deadlines'}; "
+             f"receipts from the vehicle: {'yes' if receipts is not None else 'none'}")  # fmt: skip
         began = time.monotonic()
         deadline = began
         caught_up = 0
+        previous_stamp: float | None = None
+        stats = source.stats()
         while True:
-            now = time.monotonic()
-            late = max(0.0, now - deadline)
-            if late > 0.002:  # a stall: let the queued mocap datagrams in before reading
-                await asyncio.sleep(0)
-                await asyncio.sleep(0)
+            step = dt
+            fresh = True
+            if on_mocap:
+                fresh = await wakeup.wait(POSE_WAIT * dt)
                 now = time.monotonic()
-            t = deadline - began  # the tick's scheduled time: fixed steps for the controller
+                sample = source.latest()
+                if fresh and sample is not None:
+                    t = max(0.0, sample.received - began)  # the pose's own arrival
+                    late = now - sample.received  # how long it waited for us
+                    stamp = (
+                        sample.source_time if sample.source_time is not None else sample.received
+                    )
+                    if previous_stamp is not None:
+                        step = min(max(stamp - previous_stamp, step_bounds[0]), step_bounds[1])
+                    previous_stamp = stamp
+                else:  # no pose for POSE_WAIT intervals: the guard looks at its age
+                    fresh, t, late = False, now - began, 0.0
+            else:
+                now = time.monotonic()
+                late = max(0.0, now - deadline)
+                if late > 0.002:  # a stall: let the queued mocap datagrams in before reading
+                    await asyncio.sleep(0)
+                    await asyncio.sleep(0)
+                    now = time.monotonic()
+                t = deadline - began  # the tick's scheduled time: fixed steps for the controller
+                sample = source.latest()
             if t > trajectory.duration:
                 break
             if controls.kill.is_set() or controls.abort.is_set():
@@ -279,35 +377,40 @@ async def fly(
                 change = schedule.pop(0)
                 tell(f"disturbance at {change.at:g} s: {change.summary}")
                 changes.append(asyncio.ensure_future(_set_params(link, change.params)))
-            sample = source.latest()
-            stats = source.stats()
-            link_age = link.link_age(now)
+            link_age = link.link_age(now)  # the pose rate is the last tick's: off the path
             reason = guard_reason(guard, sample, now, late if t > 1.0 else 0.0, stats.rate_hz,
                                   link_age, rate_window)  # fmt: skip
             reference: Reference = trajectory.at(t)
-            witness_row(t, now, reference)
             if reason is not None:
+                witness_row(t, now, reference)
                 if sample is not None:
-                    _log_tick(log, t, now, sample, stats.rate_hz, reference, None, late, 0.0, 1,
-                              None, None)  # fmt: skip
+                    rows.write(_tick_row(t, now, sample, stats.rate_hz, reference, None, late,
+                                         0.0, 1, None, None, step, math.nan), None)  # fmt: skip
                 break
+            if not fresh:
+                stats = source.stats()
+                continue  # nothing new to step on; the guard has looked
             assert sample is not None
             if controller is None:
+                handoff = time.monotonic()
                 link.send_position_velocity(reference.position, reference.velocity, reference.yaw)
-                _log_tick(log, t, now, sample, stats.rate_hz, reference, None, late, 0.0, 0,
-                          None, link.regulated_attitude(now))  # fmt: skip
+                stats = source.stats()
+                witness_row(t, now, reference)
+                own = link.regulated_attitude(now)
+                rows.write(_tick_row(t, now, sample, stats.rate_hz, reference, None, late, 0.0, 0,
+                                     None, own, step, handoff), None)  # fmt: skip
                 if progress is not None:
                     progress(TickRecord(t, trajectory.duration, sample, reference, stats.rate_hz,
-                                        None, late, dt))  # fmt: skip
+                                        None, late, step))  # fmt: skip
                 deadline += dt
-                await asyncio.sleep(max(0.0, deadline - time.monotonic()))
+                await timer.sleep_until(deadline)
                 continue
             if hasattr(controller, "in_air"):  # PX4-PID's hover-thrust estimator gate
                 controller.in_air = px4_in_air(t, sample.position)
             own = link.regulated_attitude(now)
             state = VehicleState(sample.position, sample.velocity, sample.attitude, own)
             tick = time.perf_counter_ns()
-            out = controller.step(dt, state, reference)
+            out = controller.step(step, state, reference)
             step_us = (time.perf_counter_ns() - tick) / 1e3
             sp = out.setpoint
             if opts.excitation is not None:
@@ -316,11 +419,17 @@ async def fly(
                 sp = dataclasses.replace(
                     sp, roll=sp.roll + d_roll, pitch=sp.pitch + d_pitch, thrust=thrust
                 )
+            handoff = time.monotonic()
             link.send_attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust)
-            _log_tick(log, t, now, sample, stats.rate_hz, reference, out, late, step_us, 0, sp, own)
+            stats = source.stats()
+            witness_row(t, now, reference)
+            rows.write(_tick_row(t, now, sample, stats.rate_hz, reference, out, late, step_us, 0,
+                                 sp, own, step, handoff), sp)  # fmt: skip
             if progress is not None:
                 progress(TickRecord(t, trajectory.duration, sample, reference, stats.rate_hz,
-                                    out, late, dt))  # fmt: skip
+                                    out, late, step))  # fmt: skip
+            if on_mocap:
+                continue
             deadline += dt
             behind = time.monotonic() - deadline
             if behind > 0:
@@ -330,7 +439,8 @@ async def fly(
                     caught_up = 0
                 continue
             caught_up = 0
-            await asyncio.sleep(deadline - time.monotonic())
+            await timer.sleep_until(deadline)
+        rows.flush()
         await asyncio.gather(*changes)
         if reason == "operator kill":
             tell("KILL: force disarm")
@@ -380,6 +490,11 @@ async def fly(
                 await asyncio.shield(link.stop_offboard())
             except BaseException:  # the link may be gone; nothing else to do
                 tell("offboard stop failed after an error")
+        unsubscribe()
+        timer.close()
+        rows.flush()
+        if receipts is not None:
+            receipts.close()
         link.on_event, link.on_position = previous_event, previous_position
         telemetry_csv.close()
         if witness_csv is not None:
@@ -387,8 +502,16 @@ async def fly(
         log.close()
 
 
-def _log_tick(
-    log: FlightLog,
+def _nothing() -> None:
+    return None
+
+
+def _clock(value: float) -> str:
+    """A CLOCK_MONOTONIC time for ticks.csv, to the microsecond."""
+    return f"{value:.6f}" if math.isfinite(value) else "nan"
+
+
+def _tick_row(
     t: float,
     now: float,
     sample: PoseSample,
@@ -400,9 +523,11 @@ def _log_tick(
     tripped: int,
     sent: AttitudeThrustSetpoint | None,
     own_attitude: Vec | None,
-) -> None:
-    """One row of ticks.csv; ``sent`` is the setpoint that went out (the controller's,
-    plus any excitation)."""
+    step_dt: float,
+    handoff: float,
+) -> list[Any]:
+    """One row of ticks.csv but its last value (the vehicle's receipt, :class:`TickRows`);
+    ``sent`` is the setpoint that went out (the controller's, plus any excitation)."""
     nan3 = [math.nan] * 3
     if out is None or sent is None:
         internals = nan3 * 3
@@ -428,13 +553,44 @@ def _log_tick(
         own_roll, own_pitch, _ = euler_from_quat(own_attitude)
     latency = math.nan if sample.latency is None else sample.latency
     error = sample.position - reference.position
-    log.tick(
-        [t, now - sample.received, float(pose_rate), int(sample.valid),
-         *map(float, sample.position), *map(float, sample.velocity), roll, pitch, yaw,
-         *map(float, reference.position), *map(float, reference.velocity),
-         *map(float, reference.acceleration), *map(float, error),
-         *internals, *setpoint, late, step_us, tripped, own_roll, own_pitch, latency]
-    )  # fmt: skip
+    return [t, now - sample.received, float(pose_rate), int(sample.valid),
+            *map(float, sample.position), *map(float, sample.velocity), roll, pitch, yaw,
+            *map(float, reference.position), *map(float, reference.velocity),
+            *map(float, reference.acceleration), *map(float, error),
+            *internals, *setpoint, late, step_us, tripped, own_roll, own_pitch, latency,
+            float(step_dt), _clock(sample.received), _clock(handoff)]  # fmt: skip
+
+
+class TickRows:
+    """Writes ticks.csv rows. With setpoint receipts (loopback sim-bridge) a row waits
+    for its setpoint's receipt, which comes within a fraction of a millisecond, and is
+    written with it; a row still waiting when the next one comes (or the flight ends) is
+    written without (NaN), so at most one row is ever held back."""
+
+    def __init__(self, log: FlightLog, receipts: ReceiptListener | None = None) -> None:
+        self.log = log
+        self.receipts = receipts
+        self.pending: list[Any] | None = None
+
+    def write(self, row: list[Any], sent: AttitudeThrustSetpoint | None) -> None:
+        self.flush()
+        if self.receipts is None or sent is None:
+            self.log.tick([*row, "nan"])
+            return
+        self.pending = row
+        self.receipts.expect(sent.roll, sent.pitch, sent.yaw, sent.thrust, self._received)
+
+    def _received(self, received: float) -> None:
+        if self.pending is not None:
+            row, self.pending = self.pending, None
+            self.log.tick([*row, _clock(received)])
+
+    def flush(self) -> None:
+        if self.pending is not None:
+            row, self.pending = self.pending, None
+            if self.receipts is not None:
+                self.receipts.forget()
+            self.log.tick([*row, "nan"])
 
 
 def measurement_path(position_source: str, source: MocapSource) -> stability.MeasurementPath:

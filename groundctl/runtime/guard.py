@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 
-from groundctl.control.rotations import euler_from_quat
 from groundctl.mission.schema import GuardLimits, plain
 from groundctl.mocap.source import PoseSample
 
@@ -33,17 +32,21 @@ def guard_reason(
     low, high = rate_window or limits.mocap_rate_window
     if pose_rate > 0 and not low <= pose_rate <= high:
         return f"mocap rate {pose_rate:.0f} Hz outside [{low:g}, {high:g}]"
-    p = sample.position
-    lo, hi = np.array(limits.geofence_min), np.array(limits.geofence_max)
-    if np.any(p < lo) or np.any(p > hi):
-        return f"geofence: position {plain(p)} outside {plain(lo)}..{plain(hi)}"
-    altitude = -float(p[2])
+    north, east, down = (float(v) for v in sample.position)  # plain floats: every tick
+    fence_low, fence_high = limits.geofence_min, limits.geofence_max
+    inside = zip((north, east, down), fence_low, fence_high, strict=True)
+    if not all(lo <= v <= hi for v, lo, hi in inside):
+        return (f"geofence: position {plain(sample.position)} outside "
+                f"{plain(np.array(fence_low))}..{plain(np.array(fence_high))}")  # fmt: skip
+    altitude = -down
     if altitude > limits.max_altitude:
         return f"altitude {altitude:.2f} m above {limits.max_altitude:g}"
     if altitude < limits.min_altitude:
         return f"altitude {altitude:.2f} m below {limits.min_altitude:g}"
-    roll, pitch, _ = euler_from_quat(sample.attitude)
-    tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))))
+    w, x, y, z = (float(v) for v in sample.attitude)
+    # the body z axis's downward component, cos(roll)·cos(pitch) = 1 − 2(x² + y²)
+    cos_tilt = (1.0 - 2.0 * (x * x + y * y)) / (w * w + x * x + y * y + z * z)
+    tilt = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
     if tilt > limits.max_tilt_deg:
         return f"tilt {tilt:.0f}° above {limits.max_tilt_deg:g}°"
     if tick_late > limits.late_loop:

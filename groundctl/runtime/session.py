@@ -54,19 +54,37 @@ def free_udp_ports(count: int) -> list[int]:
         return ports
 
 
+SIM_NICENESS = 10
+"""sim-bridge runs this many steps below groundctl's priority: on a 2-core machine the
+flight loop, not the simulator, gets the core when both want one."""
+
+
+@dataclass(frozen=True)
+class SimBridgeLink:
+    """How to reach a loopback sim-bridge."""
+
+    mavlink: str
+    """MAVSDK URL."""
+    mocap: str | None
+    """NatNet URL, None without mocap."""
+    receipts_port: int
+    """Where it reports each setpoint's arrival (:mod:`labspec.receipts`)."""
+
+
 @contextlib.contextmanager
 def sim_bridge(
     vehicle: str, mocap: bool = True, inner: str = "cfo", owner_pid: int | None = None
-) -> Iterator[tuple[str, str | None]]:
-    """sim-bridge in loopback with this vehicle and ``inner`` loop: yields (MAVSDK URL,
-    mocap URL, None without ``mocap``). With ``mocap`` the vehicle fuses the NatNet pose
-    groundctl forwards (EKF2_EV_CTRL 3). It stops by itself as soon as ``owner_pid``
-    (default: this process) has ended, even by SIGKILL."""
-    api, command, data = free_udp_ports(3)
+) -> Iterator[SimBridgeLink]:
+    """sim-bridge in loopback with this vehicle and ``inner`` loop, at a lower priority
+    (SIM_NICENESS). With ``mocap`` the vehicle fuses the NatNet pose groundctl forwards
+    (EKF2_EV_CTRL 3). It stops by itself as soon as ``owner_pid`` (default: this process)
+    has ended, even by SIGKILL."""
+    api, command, data, receipts = free_udp_ports(4)
     args = [
         sys.executable, "-m", "sim_bridge.cli", "--quiet", "--vehicle", vehicle,
         "--inner", inner, "--mavlink", f"udpout:127.0.0.1:{api}", "--gcs", "none",
-        "--parent-pid", str(owner_pid or os.getpid()),
+        "--parent-pid", str(owner_pid or os.getpid()), "--nice", str(SIM_NICENESS),
+        "--setpoint-receipts", f"127.0.0.1:{receipts}",
     ]  # fmt: skip
     if mocap:
         args += ["--mocap", f"natnet://127.0.0.1:{command}", "--mocap-data-port", str(data)]
@@ -75,7 +93,9 @@ def sim_bridge(
         args += ["--mocap", "none"]
     process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        yield f"udpin://127.0.0.1:{api}", f"natnet://127.0.0.1:{command}" if mocap else None
+        yield SimBridgeLink(
+            f"udpin://127.0.0.1:{api}", f"natnet://127.0.0.1:{command}" if mocap else None, receipts
+        )
     finally:
         process.terminate()
         try:
@@ -216,7 +236,7 @@ async def run_flight(
     mission: Mission,
     model: KnownModel,
     connect_url: str,
-    mocap_url: str,
+    mocap_url: str | None,
     log_root: Path,
     options: FlightOptions,
     timeout: float = 60.0,
@@ -289,6 +309,8 @@ class FlightSetup:
     """What groundctl is told of the vehicle; default: the mission's vehicle file, or
     its simulated airframe."""
     force: bool = False
+    tick: str = "auto"
+    """How the control loop is driven (:attr:`FlightOptions.tick`)."""
 
 
 def known_vehicle(mission: Mission, setup: FlightSetup) -> tuple[KnownModel, VehicleModel | None]:
@@ -321,7 +343,9 @@ def fly_command(
               file=out, flush=True)  # fmt: skip
     results = []
 
-    async def one(name: str, link_url: str, pose_url: str) -> FlightResult:
+    async def one(
+        name: str, link_url: str, pose_url: str | None, receipts: int | None
+    ) -> FlightResult:
         controls = FlightControls()
         loop = asyncio.get_running_loop()
 
@@ -335,6 +359,7 @@ def fly_command(
             options = FlightOptions(
                 name, setup.position_source, apply_disturbances=setup.sim,
                 excitation=excitation, attitude_loop=loop_model, force=setup.force,
+                tick=setup.tick, receipts_port=receipts,
             )  # fmt: skip
             return await run_flight(
                 mission, model, link_url, pose_url, setup.log_root, options,
@@ -349,10 +374,10 @@ def fly_command(
         if setup.sim:
             mocap = setup.position_source == "mocap"
             airframe = setup.sim_vehicle or mission.vehicle
-            with sim_bridge(airframe, mocap, setup.inner) as (link, pose):
-                result = asyncio.run(one(name, link, pose))
+            with sim_bridge(airframe, mocap, setup.inner) as sim:
+                result = asyncio.run(one(name, sim.mavlink, sim.mocap, sim.receipts_port))
         else:
-            result = asyncio.run(one(name, setup.connect_url, setup.mocap_url))
+            result = asyncio.run(one(name, setup.connect_url, setup.mocap_url, None))
         results.append(result)
         if result.reason == "operator abort":
             break

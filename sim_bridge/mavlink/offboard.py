@@ -5,6 +5,7 @@ controller."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -20,7 +21,8 @@ from sim_bridge.sim import Setpoint
 
 class OffboardRules:
     """Mixin of :class:`~sim_bridge.mavlink.vehicle.PX4Vehicle`: sets its ``offboard``
-    target, ``last_attitude_target`` and ``rate_attitude``; flies through
+    target, ``last_attitude_target`` and ``rate_attitude``, and tells its ``receipts``
+    (if any) when each attitude setpoint arrived; flies through
     :class:`~sim_bridge.mavlink.navigator.Navigator`'s ``_fly_to``."""
 
     def _on_attitude_target(self, link: Link, msg: Any) -> None:
@@ -30,6 +32,8 @@ class OffboardRules:
         if not target.proof_of_life:
             link.stats.rejected += 1
             return
+        if self.receipts is not None:
+            self.receipts.send(getattr(msg, "received_at", math.nan), msg.q, msg.thrust)
         self.commander.offboard_signal(self.sim.time)
         self.offboard = target
         att = target.attitude if target.attitude is not None else np.array([1.0, 0.0, 0.0, 0.0])

@@ -12,6 +12,7 @@ into :class:`PX4Vehicle` here, which keeps the loop, the dispatch and the refusa
 from __future__ import annotations
 
 import math
+import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,7 +34,7 @@ from sim_bridge.mavlink.offboard import OffboardRules
 from sim_bridge.mavlink.param_service import ParameterService
 from sim_bridge.mavlink.setpoints import AttitudeTarget, PositionTarget, SetpointError
 from sim_bridge.mavlink.streams import NORMAL_RATES, ONBOARD_RATES, TelemetryStreams
-from sim_bridge.mavlink.wire import Link
+from sim_bridge.mavlink.wire import Link, ReceiptSender
 from sim_bridge.mocap.server import MocapOptions, NatNetServer
 from sim_bridge.sim import Setpoint, Simulation, SimulationConfig
 
@@ -61,6 +62,8 @@ class VehicleOptions:
     mocap: MocapOptions | None = None
     """NatNet emission of the vehicle's pose, or None."""
     seed: int = 0
+    receipts: tuple[str, int] | None = None
+    """Where to send setpoint receipts (:mod:`labspec.receipts`), or None."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and 0.05 <= self.speed <= 100.0):
@@ -70,7 +73,6 @@ class VehicleOptions:
             raise ConfigError(f"home must be latitude, longitude, altitude; got {self.home!r}")
 
 
-@dataclass
 class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, TelemetryStreams):
     """The simulated quadrotor, looking like PX4 SITL to MAVSDK, MAVProxy and QGC."""
 
@@ -89,6 +91,7 @@ class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, Te
         self.links = [Link(options.api_url, ONBOARD_RATES, "api")]
         if options.gcs_url:
             self.links.append(Link(options.gcs_url, NORMAL_RATES, "gcs"))
+        self.receipts = None if options.receipts is None else ReceiptSender(*options.receipts)
         self.rng = np.random.default_rng(options.seed + 1)
         self.mocap = None if options.mocap is None else NatNetServer(options.mocap)
         if self.mocap is not None:
@@ -128,8 +131,6 @@ class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, Te
         self.said_odometry_rejection = False
         self.odometry_mocap_ignored = 0
         self._after_ack: list[Any] = []
-
-    # -- parameters ------------------------------------------------------------------------
 
     # -- state -------------------------------------------------------------------------
     @property
@@ -368,8 +369,6 @@ class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, Te
     _COMMANDS: ClassVar[dict[int, Callable[[PX4Vehicle, Link, list[float]], int]]] = {}
     _BUILDERS: ClassVar[dict[str, Callable[[PX4Vehicle, Link], Any]]] = {}
 
-    # -- telemetry ---------------------------------------------------------------------
-
     # -- running -----------------------------------------------------------------------
     def status_line(self) -> str:
         """One line a second: mode, armed, position, and each link's traffic."""
@@ -408,9 +407,24 @@ class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, Te
             if status is not None and now >= next_status:
                 status(self.status_line())
                 next_status += 1.0
-            time.sleep(0.0005)
+            self._wait(self.wall_start + (self.sim.time + SLICE / 2 - self.sim_start) / speed)
+
+    def _wait(self, until: float) -> None:
+        """Sleep until the next slice is due (monotonic ``until``) or a datagram arrives on
+        any link, whichever comes first: no busy wait, and a setpoint is read the moment
+        it lands rather than at the next slice."""
+        timeout = until - time.monotonic()
+        if timeout <= 0:
+            return
+        sockets = [s for s in (link.socket() for link in self.links) if s is not None]
+        try:
+            select.select(sockets, [], [], timeout)
+        except (OSError, ValueError):  # a link closed under us: sleep instead
+            time.sleep(timeout)
 
     def close(self) -> None:
+        if self.receipts is not None:
+            self.receipts.close()
         if self.mocap is not None:
             self.mocap.stop()
         for link in self.links:

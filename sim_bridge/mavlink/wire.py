@@ -3,12 +3,15 @@ own, with its stream rates and counters."""
 
 from __future__ import annotations
 
+import socket
 import time
 from dataclasses import dataclass
 from typing import Any
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
+
+from labspec import receipts
 
 
 @dataclass
@@ -19,6 +22,27 @@ class LinkStats:
     rejected: int = 0
     window_received: int = 0
     window_sent: int = 0
+
+
+class ReceiptSender:
+    """Tells groundctl, in loopback, when each attitude setpoint arrived
+    (:mod:`labspec.receipts`); a datagram nobody receives is simply lost."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self.address = (host, port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.sent = 0
+
+    def send(self, received: float, quaternion: Any, thrust: float) -> None:
+        try:
+            self.sock.sendto(receipts.encode(received, tuple(quaternion), thrust), self.address)
+        except OSError:  # nobody listening (yet): as any datagram
+            return
+        self.sent += 1
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 class Link:
@@ -38,8 +62,9 @@ class Link:
         self.stats = LinkStats()
 
     def receive(self) -> list[Any]:
-        """Every message waiting now. Each UDP datagram is parsed on its own, so a
-        truncated or corrupt frame costs only its datagram; bad frames are counted."""
+        """Every message waiting now, each with ``received_at`` (CLOCK_MONOTONIC s). Each
+        UDP datagram is parsed on its own, so a truncated or corrupt frame costs only its
+        datagram; bad frames are counted."""
         out: list[Any] = []
         sock = getattr(self.conn, "port", None)
         for _ in range(1000):
@@ -49,11 +74,18 @@ class Link:
                 break
             except OSError:  # e.g. ICMP port unreachable reported on a later call
                 break
+            received = time.monotonic()
             if getattr(self.conn, "udp_server", False):
                 self.conn.clients.add(address)
                 self.conn.clients_last_alive[address] = time.time()
-            out.extend(self._parse(data))
+            for msg in self._parse(data):
+                msg.received_at = received  # when it came off the socket (receipts)
+                out.append(msg)
         return out
+
+    def socket(self) -> Any:
+        """The UDP socket, for waiting on it."""
+        return getattr(self.conn, "port", None)
 
     def _parse(self, datagram: bytes) -> list[Any]:
         parser = self.parser

@@ -259,10 +259,8 @@ class NatNetServer:
             jitter = float(np.clip(self.rng.normal(0.0, opts.jitter), -period / 2, period / 2))
             send_at = max(deadline + jitter, last_send + period / 2)
             wait = send_at - time.monotonic()
-            if wait > 0.002:
-                time.sleep(wait - 0.001)
-            while time.monotonic() < send_at:
-                pass  # the last millisecond: spin, sleep() overshoots
+            if wait > 0:  # a sleep, never a spin: a spinning thread holds the GIL that
+                time.sleep(wait)  # the vehicle's loop needs (Linux oversleeps ~0.1 ms)
             now = last_send = time.monotonic()
             deadline += period
             if now - deadline > 0.5:  # fell far behind (suspended): do not catch up

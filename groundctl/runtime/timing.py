@@ -1,0 +1,120 @@
+"""When the control loop runs: precisely at fixed deadlines, or the moment a new pose
+arrives.
+
+asyncio's own timers are not precise enough for a 100 Hz loop: the event loop waits in
+``epoll`` with its timeout rounded up to the millisecond, so a bare ``asyncio.sleep``
+deadline loop runs 1–1.5 ms late at the median. :class:`DeadlineTimer` sleeps in a
+thread (``nanosleep``, about 0.1 ms late on Linux) and wakes the loop through its
+self-pipe, which ``epoll`` answers at once. :class:`PoseWakeup` resolves a waiting tick
+from the pose source's own callback, on the event loop or from the source's thread.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import threading
+import time
+from typing import Any
+
+from groundctl.mocap.source import PoseSample
+
+
+def _resolve(future: asyncio.Future[Any], value: Any) -> None:
+    if not future.done():
+        future.set_result(value)
+
+
+class DeadlineTimer:
+    """Sleep until an absolute ``time.monotonic()`` deadline, to within a thread's
+    wake-up (no busy wait). One waiter at a time: the control loop."""
+
+    def __init__(self) -> None:
+        self._changed = threading.Condition()
+        self._pending: tuple[float, asyncio.AbstractEventLoop, asyncio.Future[None]] | None = None
+        self._closed = False
+        self._thread: threading.Thread | None = None
+
+    async def sleep_until(self, deadline: float) -> None:
+        if deadline <= time.monotonic():
+            return
+        loop = asyncio.get_running_loop()
+        future: asyncio.Future[None] = loop.create_future()
+        with self._changed:
+            if self._closed:
+                raise RuntimeError("the deadline timer is closed")
+            self._pending = (deadline, loop, future)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="deadlines", daemon=True)
+                self._thread.start()
+            self._changed.notify()
+        try:
+            await future
+        finally:
+            with self._changed:
+                if self._pending is not None and self._pending[2] is future:
+                    self._pending = None
+
+    def _run(self) -> None:
+        while True:
+            with self._changed:
+                while self._pending is None and not self._closed:
+                    self._changed.wait()
+                if self._closed:
+                    return
+                assert self._pending is not None
+                deadline, loop, future = self._pending
+            remaining = deadline - time.monotonic()
+            if remaining > 0:
+                time.sleep(remaining)
+            with self._changed:
+                if self._pending is None or self._pending[2] is not future:
+                    continue  # cancelled (or replaced) while asleep
+                self._pending = None
+            with contextlib.suppress(RuntimeError):  # a closed loop: nobody waits any more
+                loop.call_soon_threadsafe(_resolve, future, None)
+
+    def close(self) -> None:
+        with self._changed:
+            self._closed = True
+            self._changed.notify()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+
+
+class PoseWakeup:
+    """Called by the pose source for every sample; :meth:`wait` returns as soon as a
+    valid one has arrived since the last call (True), or after ``timeout`` (False)."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop = loop
+        self.owner = threading.get_ident()
+        self.arrived = False
+        self.waiter: asyncio.Future[bool] | None = None
+
+    def __call__(self, sample: PoseSample) -> None:
+        if not sample.valid:
+            return
+        if threading.get_ident() == self.owner:
+            self._arrive()
+        else:  # libmotioncapture's thread
+            with contextlib.suppress(RuntimeError):  # a closed loop
+                self.loop.call_soon_threadsafe(self._arrive)
+
+    def _arrive(self) -> None:
+        if self.waiter is not None and not self.waiter.done():
+            self.waiter.set_result(True)
+        else:
+            self.arrived = True
+
+    async def wait(self, timeout: float) -> bool:
+        if self.arrived:
+            self.arrived = False
+            return True
+        self.waiter = self.loop.create_future()
+        expiry = self.loop.call_later(timeout, _resolve, self.waiter, False)
+        try:
+            return await self.waiter
+        finally:
+            expiry.cancel()
+            self.waiter = None
