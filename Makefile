@@ -31,7 +31,7 @@ test: lint
 # The paper's experiments with every controller (published, mission and re-tuned gains),
 # the per-step cost and the sim's speed; writes docs/results.md and its plots.
 bench: install
-	$(BIN)/groundctl bench all --gains published,mission,tuned --sweeps --step-cost --realtime \
+	$(BIN)/groundctl bench all --gains published,mission,tuned --sweeps --step-cost --realtime --latency \
 	    --plots docs/results --json docs/results/bench.json --markdown docs/results.md
 
 # The fuzz and fault suite at full size (make test runs it bounded): 100,000 datagrams of

@@ -37,10 +37,10 @@ def _positive(text: str) -> float:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    if not (args.scenarios or args.sweeps or args.step_cost or args.realtime):
+    if not (args.scenarios or args.sweeps or args.step_cost or args.realtime or args.latency):
         print(
             "groundctl bench: name scenarios (e.g. wind-path, or 'all') or choose "
-            "--sweeps, --step-cost, --realtime",
+            "--sweeps, --step-cost, --realtime, --latency",
             file=sys.stderr,
         )
         return 2
@@ -140,6 +140,14 @@ def _bench(args: argparse.Namespace) -> int:
              f"{args.repeats})\n")  # fmt: skip
         emit(format_realtime(factors) + "\n")
         report["realtime"] = [dataclasses.asdict(f) for f in factors]
+    if args.latency:
+        from groundctl.bench.latency import format_latency, measure_latency
+
+        print("  latency: floor, then two loopback circle flights", file=sys.stderr, flush=True)
+        measured = measure_latency()
+        emit("## Latency and loop timing (loopback, this machine)\n")
+        emit(format_latency(measured) + "\n")
+        report["latency"] = [dataclasses.asdict(measured)]
     if args.json:
         with open(args.json, "w", encoding="utf-8") as out:
             json.dump(report, out, indent=2)
@@ -504,6 +512,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--realtime",
         action="store_true",
         help="real-time factor of the simulated vehicle (hover and position hold)",
+    )
+    bench.add_argument(
+        "--latency",
+        action="store_true",
+        help="mocap → setpoint → vehicle latency and loop lateness in loopback flights, "
+        "both tick modes, with the floor (UDP echo, MAVSDK set_attitude, idle deadlines)",
     )
     bench.add_argument(
         "--duration",

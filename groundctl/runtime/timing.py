@@ -4,8 +4,8 @@ arrives.
 asyncio's own timers are not precise enough for a 100 Hz loop: the event loop waits in
 ``epoll`` with its timeout rounded up to the millisecond, so a bare ``asyncio.sleep``
 deadline loop runs 1–1.5 ms late at the median. :class:`DeadlineTimer` sleeps in a
-thread (``nanosleep``, about 0.1 ms late on Linux) and wakes the loop through its
-self-pipe, which ``epoll`` answers at once. :class:`PoseWakeup` resolves a waiting tick
+thread (``nanosleep``) and wakes the loop through its self-pipe, which ``epoll`` answers
+at once, a little ahead of the deadline. :class:`PoseWakeup` resolves a waiting tick
 from the pose source's own callback, on the event loop or from the source's thread.
 """
 
@@ -25,9 +25,17 @@ def _resolve(future: asyncio.Future[Any], value: Any) -> None:
         future.set_result(value)
 
 
+WAKE_AHEAD = 0.0006
+"""s before a deadline the timer thread wakes the loop: waking a thread and then the
+event loop from idle takes 0.1–0.4 ms on a virtual machine; the rest is waited out by
+handing the loop round (``asyncio.sleep(0)``: datagrams are still handled), at most
+this long per tick."""
+
+
 class DeadlineTimer:
-    """Sleep until an absolute ``time.monotonic()`` deadline, to within a thread's
-    wake-up (no busy wait). One waiter at a time: the control loop."""
+    """Sleep until an absolute ``time.monotonic()`` deadline: a thread sleeps to
+    WAKE_AHEAD before it, the loop takes the last fraction of a millisecond in turns.
+    One waiter at a time: the control loop."""
 
     def __init__(self) -> None:
         self._changed = threading.Condition()
@@ -36,6 +44,11 @@ class DeadlineTimer:
         self._thread: threading.Thread | None = None
 
     async def sleep_until(self, deadline: float) -> None:
+        await self._wake_at(deadline - WAKE_AHEAD)
+        while time.monotonic() < deadline:
+            await asyncio.sleep(0)
+
+    async def _wake_at(self, deadline: float) -> None:
         if deadline <= time.monotonic():
             return
         loop = asyncio.get_running_loop()
