@@ -23,6 +23,7 @@ import pytest
 from pymavlink import mavutil
 
 import sim_bridge.mavlink  # noqa: F401  (selects MAVLink 2 before pymavlink loads)
+from groundctl.runtime.session import SIM_NICENESS
 
 
 def free_udp_port() -> int:
@@ -64,6 +65,8 @@ class Bridge:
 
 @pytest.fixture
 def start_bridge(tmp_path: Path) -> Iterator[Callable[..., Bridge]]:
+    """sim-bridge processes as ``groundctl --sim`` starts them (below groundctl's
+    priority), stopped with SIGINT after the test."""
     bridges: list[Bridge] = []
 
     def start(*extra: str, api_port: int | None = None) -> Bridge:
@@ -74,7 +77,7 @@ def start_bridge(tmp_path: Path) -> Iterator[Callable[..., Bridge]]:
         log = tmp_path / f"sim-bridge-{len(bridges)}.log"
         command = [
             sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{api}",
-            "--gcs", f"udpout:127.0.0.1:{gcs}", *extra,
+            "--gcs", f"udpout:127.0.0.1:{gcs}", "--nice", str(SIM_NICENESS), *extra,
         ]  # fmt: skip
         with log.open("wb") as out:
             process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT)

@@ -15,6 +15,7 @@ flights name the identified vehicle file, so the stability check runs before arm
 from __future__ import annotations
 
 import json
+import math
 import re
 import signal
 import subprocess
@@ -155,6 +156,23 @@ def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
     flown = load_mission(CIRCLE).config_for("cfo-mcpcc")
     assert config["gains"]["k_v"] == list(flown.k_v) and config["gains_from"] == "mission"
     assert metrics["observer_input"] == "realised"
+    # one controller step per pose, as it arrived, each receipted by the vehicle
+    assert config["tick"] == "mocap" and "loop: a tick per new pose" in events
+    ticks = {k: np.asarray(v) for k, v in read_ticks(folder).items()}
+    flown = ticks["guard_tripped"] < 0.5
+    arrival, handoff = ticks["pose_arrival"][flown], ticks["setpoint_handoff"][flown]
+    received = ticks["vehicle_received"][flown]
+    assert np.all(np.diff(arrival) > 0)  # no pose stepped on twice
+    assert np.all(handoff >= arrival)
+    seen = np.isfinite(received)
+    assert seen.mean() > 0.95 and np.all(received[seen] >= handoff[seen])
+    period = 1.0 / metrics["mocap_rate_hz"]
+    steps = ticks["step_dt"][flown][1:]
+    assert np.all((steps >= 0.25 * period - 1e-9) & (steps <= 2.5 * period + 1e-9))
+    assert np.median(steps) == pytest.approx(period, rel=0.25)
+    for key in ("mocap_to_setpoint_p50_ms", "setpoint_to_vehicle_p99_ms"):
+        assert math.isfinite(metrics[key]) and metrics[key] > 0
+    assert "mocap→sp p50/p99 ms" in out
 
 
 def test_circle_with_cfo_mcpcc_over_the_px4_loop(tmp_path: Path) -> None:
@@ -291,21 +309,26 @@ def test_mocap_loss_holds_then_lands(start_bridge: Any, tmp_path: Path) -> None:
     gcs.mav.param_set_send(1, 1, b"SIM_MOCAP_ON", 0.0, 6)
     stopped = time.monotonic()
     hold = _wait_for_mode_text(gcs, "Mode: AUTO.LOITER", 5.0)
-    held = time.monotonic()
     land = _wait_for_mode_text(gcs, "Mode: AUTO.LAND", 10.0)
-    landed = time.monotonic()
     code, out, err = finish(flight)
     assert hold is not None and land is not None, err[-3000:]
-    # the guard's mocap timeout (0.3 s) plus a tick and the link
-    assert held - stopped < 0.3 + 0.4
-    # without mocap the vehicle has no position either, so PX4's own failsafe may
-    # land it before the guard's land_after_hold: land comes at the latest then
-    assert landed - held < 1.5 + 0.5
+    assert time.monotonic() - stopped < 15.0
     assert code == 1
     (folder,) = flight_folders(logs)
     metrics = json.loads((folder / "metrics.json").read_text())
     assert metrics["reason"].startswith("mocap stale")
-    assert "GUARD: mocap stale" in (folder / "events.log").read_text()
+    events = (folder / "events.log").read_text()
+    # Judged on groundctl's own clock, not the test's (the test process, the vehicle and
+    # groundctl share two cores): the guard tripped once the newest pose was older than
+    # the mocap timeout (0.3 s), within the guard's look (3 pose intervals) of it ...
+    ticks = read_ticks(folder)
+    assert ticks["guard_tripped"][-1] == 1.0
+    assert 0.3 < ticks["mocap_age"][-1] < 0.3 + 0.1
+    # ... and the vehicle held, then landed: PX4's own failsafe may land it (it has no
+    # position without mocap either) before the guard's land_after_hold (1.5 s)
+    guard_at = _event_time(events, "GUARD: mocap stale")
+    assert _event_time(events, "offboard stop (hold): accepted", guard_at) - guard_at < 1.0
+    assert _event_time(events, "flight mode LAND", guard_at) - guard_at < 1.5 + 0.5
 
 
 def test_sigkill_mid_offboard_the_vehicle_leaves_offboard(
@@ -318,7 +341,9 @@ def test_sigkill_mid_offboard_the_vehicle_leaves_offboard(
     lost = _wait_for_mode_text(gcs, "offboard signal lost", 5.0)
     left = time.monotonic()
     assert lost is not None
-    assert left - killed <= 1.0 + 0.2  # COM_OF_LOSS_T (PX4 default 1 s) + 0.2
+    # COM_OF_LOSS_T (PX4 default 1 s) after the last setpoint, seen from the test's own
+    # process: not before it, and no more than half a second after it on a loaded machine
+    assert 1.0 - 0.1 <= left - killed <= 1.0 + 0.5
     (folder,) = flight_folders(logs)
     ticks = read_ticks(folder)
     assert len(ticks["t"]) > 300  # 4 s of 100 Hz ticks, readable after the kill

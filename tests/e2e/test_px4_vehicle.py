@@ -349,3 +349,34 @@ def test_speed_factor_scales_sim_time_but_not_heartbeats(start_bridge):
     sim = (last_att.time_boot_ms - first_att.time_boot_ms) / 1000
     assert sim / wall == pytest.approx(4.0, rel=0.25)
     assert 2 <= beats <= 4  # 1 Hz wall clock
+
+
+def test_each_attitude_setpoint_is_receipted_with_when_it_arrived(start_bridge):
+    """--setpoint-receipts: one datagram per SET_ATTITUDE_TARGET that is a proof of life,
+    carrying what arrived and when (CLOCK_MONOTONIC, between our send and our receive)."""
+    import socket
+
+    from labspec import receipts
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(0.5)
+        port = sock.getsockname()[1]
+        bridge = start_bridge("--quiet", "--setpoint-receipts", f"127.0.0.1:{port}")
+        api = bridge.api()
+        assert recv(api, "HEARTBEAT", 60.0) is not None
+        q = [0.9987502, 0.0499792, 0.0, 0.0]  # 5.7° of roll
+        got = []
+        for thrust in (0.41, 0.42, 0.43):
+            sent = time.monotonic()
+            api.mav.set_attitude_target_send(0, 1, 1, 0b111, q, 0, 0, 0, thrust)
+            receipt = receipts.decode(sock.recv(64))
+            assert receipt is not None
+            got.append((sent, receipt, time.monotonic()))
+        api.mav.set_attitude_target_send(0, 1, 1, 0b111, q, 0, 0, 0, math.nan)  # refused
+        with pytest.raises(TimeoutError):
+            sock.recv(64)
+    for (sent, receipt, back), thrust in zip(got, (0.41, 0.42, 0.43), strict=True):
+        assert sent < receipt.received < back
+        assert receipt.thrust == pytest.approx(thrust, abs=1e-7)
+        assert receipt.quaternion == pytest.approx(q, abs=1e-7)

@@ -137,3 +137,22 @@ def test_flight_metrics_score_the_window_and_time_the_loop():
     assert metrics["loop_overruns"] == 10
     assert metrics["loop_late_p50_ms"] == pytest.approx(1.0)
     assert metrics["loop_late_max_ms"] == pytest.approx(50.0)
+
+
+def test_flight_metrics_time_the_way_from_pose_to_vehicle():
+    n = 200
+    ticks = {name: np.zeros(n) for name in TICK_COLUMNS}
+    ticks["t"] = np.arange(n) * 0.01
+    ticks["pose_arrival"] = 5000.0 + ticks["t"]
+    ticks["setpoint_handoff"] = ticks["pose_arrival"] + np.where(np.arange(n) < 150, 2e-4, 8e-4)
+    ticks["vehicle_received"] = ticks["setpoint_handoff"] + 1e-4
+    ticks["vehicle_received"][::2] = np.nan  # receipts lost (or a real vehicle's none)
+    ticks["guard_tripped"][-1] = 1.0
+    ticks["setpoint_handoff"][-1] = ticks["pose_arrival"][-1] + 1.0  # not a flown tick
+    metrics = flight_metrics(ticks, (0.0, 2.0), 0.01)
+    assert metrics["mocap_to_setpoint_p50_ms"] == pytest.approx(0.2)
+    assert metrics["mocap_to_setpoint_p99_ms"] == pytest.approx(0.8)
+    assert metrics["setpoint_to_vehicle_p50_ms"] == pytest.approx(0.1)
+    assert metrics["setpoints_received"] == 99
+    without = {k: v for k, v in ticks.items() if k not in ("pose_arrival", "vehicle_received")}
+    assert math.isnan(flight_metrics(without, (0.0, 2.0), 0.01)["mocap_to_setpoint_p50_ms"])
