@@ -156,7 +156,10 @@ def _bench(args: argparse.Namespace) -> int:
 
         from groundctl.bench.report import write_markdown
 
-        write_markdown(Path(args.markdown), sys.argv[1:], sections, plots)
+        latency_only = args.latency and not (
+            args.scenarios or args.sweeps or args.step_cost or args.realtime
+        )
+        write_markdown(Path(args.markdown), sys.argv[1:], sections, plots, latency_only)
     return 0
 
 
