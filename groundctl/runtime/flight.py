@@ -80,6 +80,8 @@ def tick_mode(
             raise ConfigError(
                 f"{ONBOARD} streams the mission's reference: it ticks at a fixed rate"
             )
+        if pose_rate <= 0:
+            raise ConfigError("no pose rate measured yet to tick on: is the mocap streaming?")
         return "mocap", "asked for"
     if position_source != "mocap":
         return "fixed", "the pose comes from telemetry"

@@ -106,6 +106,8 @@ def test_ticking_on_mocap_needs_mocap_and_a_controller_of_ours() -> None:
         FlightOptions(tick="sometimes")
     with pytest.raises(ConfigError, match="fixed rate"):
         tick_mode("mocap", "mocap", True, 100.0, 120.0)
+    with pytest.raises(ConfigError, match="no pose rate"):
+        tick_mode("mocap", "mocap", False, 100.0, 0.0)
 
 
 def test_the_step_bound_is_the_tightest_euler_bound_a_controller_holds() -> None:
