@@ -12,6 +12,7 @@ from typing import Any
 
 from groundctl.control.registry import CONTROLLERS
 from groundctl.control.types import ConfigError
+from labspec.arguments import POSITIVE, whole
 
 ONBOARD = "px4-position"
 """``groundctl fly --controller px4-position``: the autopilot's own position controller
@@ -27,13 +28,6 @@ def _controller_list(text: str, extra: tuple[str, ...] = ()) -> list[str]:
             f"unknown controller(s) {', '.join(unknown)}; known: {known}"
         )
     return names
-
-
-def _positive(text: str) -> float:
-    value = float(text)
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -488,7 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
         "scenarios", nargs="*", metavar="SCENARIO",
         help="scenario names (missions/paper/NAME.toml), files, or 'all'",
     )  # fmt: skip
-    bench.add_argument("--seeds", type=int, default=1, help="seeds per run (default: 1)")
+    bench.add_argument("--seeds", type=whole(1, 1000), default=1, help="seeds per run (default: 1)")
     bench.add_argument("--plots", metavar="DIR", help="write one PNG per scenario into DIR")
     bench.add_argument(
         "--sweeps", action="store_true",
@@ -503,7 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
         "bounded search, identical for all); default published,mission",
     )  # fmt: skip
     bench.add_argument(
-        "--truncate", type=_positive, default=None, metavar="S",
+        "--truncate", type=POSITIVE, default=None, metavar="S",
         help="fly only the first S seconds of each scenario (a quick check)",
     )  # fmt: skip
     bench.add_argument(
@@ -524,12 +518,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--duration",
-        type=_positive,
+        type=POSITIVE,
         default=60.0,
         help="simulated seconds per --realtime case (default: 60)",
     )
     bench.add_argument(
-        "--repeats", type=int, default=3, help="--realtime runs per case, median (default: 3)"
+        "--repeats",
+        type=whole(1, 1000),
+        default=3,
+        help="--realtime runs per case, median (default: 3)",
     )
     bench.add_argument(
         "--controllers",
@@ -538,7 +535,10 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated names (default: every one a scenario compares; {everyone})",
     )
     bench.add_argument(
-        "--steps", type=int, default=10_000, help="timed steps per controller (default: 10000)"
+        "--steps",
+        type=whole(1, 10_000_000),
+        default=10_000,
+        help="timed steps per controller (default: 10000)",
     )
     bench.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     bench.set_defaults(run=_bench)
@@ -585,10 +585,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="vehicle.toml", metavar="FILE", help="vehicle file to write"
     )
     identify.add_argument(
-        "--tilt", type=_positive, default=4.0, metavar="DEG", help="peak tilt excitation (4)"
+        "--tilt", type=POSITIVE, default=4.0, metavar="DEG", help="peak tilt excitation (4)"
     )
     identify.add_argument(
-        "--thrust", type=_positive, default=0.04, metavar="X",
+        "--thrust", type=POSITIVE, default=0.04, metavar="X",
         help="peak thrust excitation, normalised (0.04)",
     )  # fmt: skip
     identify.set_defaults(run=_identify)
@@ -618,7 +618,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-connect", action="store_true", help="wait for the c key instead of connecting"
     )
     console.add_argument(
-        "--refresh-hz", type=_positive, default=5.0, help="screen redraws a second (default 5)"
+        "--refresh-hz", type=POSITIVE, default=5.0, help="screen redraws a second (default 5)"
     )
     console.add_argument("--fly", metavar="MISSION", help="start this mission once READY")
     console.add_argument(
@@ -627,7 +627,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     console.add_argument("--screenshot", metavar="SVG", help="save the screen during --fly")
     console.add_argument(
-        "--screenshot-at", type=_positive, default=20.0, metavar="S",
+        "--screenshot-at", type=POSITIVE, default=20.0, metavar="S",
         help="mission time of --screenshot (default: 20 s)",
     )  # fmt: skip
     console.add_argument(
@@ -644,7 +644,7 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument("--write", metavar="FILE", help="as a QGroundControl .params file")
     lab.add_argument("--set", action="store_true", help="set them on the vehicle at --connect")
     lab.add_argument("--connect", default=DEFAULT_CONNECT, metavar="URL")
-    lab.add_argument("--timeout", type=_positive, default=30.0, help="s to find the vehicle")
+    lab.add_argument("--timeout", type=POSITIVE, default=30.0, help="s to find the vehicle")
     lab.set_defaults(run=_lab_params)
 
     demo = commands.add_parser("demo", help="fly every controller on the design model")
@@ -654,7 +654,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=list(CONTROLLERS),
         help=f"comma-separated names (default: {everyone})",
     )
-    demo.add_argument("--duration", type=float, default=40.0, help="seconds (default: 40)")
+    demo.add_argument("--duration", type=POSITIVE, default=40.0, help="seconds (default: 40)")
     demo.set_defaults(run=_demo)
     return parser
 

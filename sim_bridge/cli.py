@@ -13,6 +13,7 @@ from dataclasses import replace
 from types import FrameType
 
 from groundctl.control.types import ConfigError
+from labspec.arguments import NON_NEGATIVE, PORT, POSITIVE, SEED, number, whole
 from labspec.vehicle import PRESETS, Vehicle, load_vehicle
 from sim_bridge.disturbances.payloads import RigidPayload, SlungPayload, midpoint_of_motors_1_4
 from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet, WindSource, WindTunnel
@@ -90,17 +91,23 @@ def add_mocap_arguments(parser: argparse.ArgumentParser, group: argparse._Argume
         "multicast 239.255.42.99:1511 on HOST's interface (default: natnet://127.0.0.1)",
     )
     mocap = parser.add_argument_group("motion capture")
-    mocap.add_argument("--mocap-rate", type=float, default=120.0, metavar="HZ", help="default: 120")
+    mocap.add_argument(
+        "--mocap-rate", type=number(1.0, 1000.0), default=120.0, metavar="HZ", help="default: 120"
+    )
     mocap.add_argument("--mocap-up", choices=("y", "z"), default="y", help="Motive's up axis")
-    mocap.add_argument("--mocap-data-port", type=int, default=1511, metavar="PORT")
+    mocap.add_argument("--mocap-data-port", type=PORT, default=1511, metavar="PORT")
     mocap.add_argument("--mocap-unicast", action="store_true", help="unicast to connected clients")
     mocap.add_argument(
-        "--mocap-noise", type=float, default=0.3, metavar="MM", help="σ, default 0.3"
+        "--mocap-noise", type=number(0.0, 1000.0), default=0.3, metavar="MM", help="σ, default 0.3"
     )
-    mocap.add_argument("--mocap-latency", type=float, default=5.0, metavar="MS", help="default 5")
-    mocap.add_argument("--mocap-drop", type=float, default=0.0, metavar="P", help="frame loss")
     mocap.add_argument(
-        "--mocap-occlusions", type=float, default=0.0, metavar="N", help="bursts per minute"
+        "--mocap-latency", type=number(0.0, 1000.0), default=5.0, metavar="MS", help="default 5"
+    )
+    mocap.add_argument(
+        "--mocap-drop", type=number(0.0, 1.0), default=0.0, metavar="P", help="frame loss"
+    )
+    mocap.add_argument(
+        "--mocap-occlusions", type=NON_NEGATIVE, default=0.0, metavar="N", help="bursts per minute"
     )
     mocap.add_argument("--mocap-body", default="vehicle", metavar="NAME", help="rigid-body name")
 
@@ -136,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="cfo",
         help="inner attitude loop: CFO-MCPCC, IESO-MCPCC or PX4's PID (default: cfo)",
     )
-    v.add_argument("--inner-rate", type=float, default=500.0, metavar="HZ", help="default: 500")
+    v.add_argument("--inner-rate", type=POSITIVE, default=500.0, metavar="HZ", help="default: 500")
     links = parser.add_argument_group("links")
     links.add_argument(
         "--mavlink",
@@ -157,10 +164,16 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--scenario", choices=sorted(SCENARIOS), default="calm")
     world.add_argument("--wind", type=_triple, metavar="VN,VE,VD", help="constant wind, m/s (NED)")
     world.add_argument(
-        "--turbulence", type=float, metavar="W20", help="Dryden turbulence, wind at 20 ft in m/s"
+        "--turbulence",
+        type=NON_NEGATIVE,
+        metavar="W20",
+        help="Dryden turbulence, wind at 20 ft in m/s",
     )
     world.add_argument(
-        "--fan", type=float, metavar="SPEED", help="the paper's fan, SPEED m/s at the start point"
+        "--fan",
+        type=NON_NEGATIVE,
+        metavar="SPEED",
+        help="the paper's fan, SPEED m/s at the start point",
     )
     world.add_argument(
         "--payload",
@@ -174,8 +187,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--start", type=_triple, default=(0.0, 0.0, 0.0), metavar="N,E,D", help="on the ground"
     )
     run = parser.add_argument_group("running")
-    run.add_argument("--speed", type=float, default=1.0, help="× real time (default: 1)")
-    run.add_argument("--seed", type=int, default=0, help="noise and turbulence seed (default: 0)")
+    run.add_argument(
+        "--speed", type=number(0.05, 100.0), default=1.0, help="× real time (default: 1)"
+    )
+    run.add_argument("--seed", type=SEED, default=0, help="noise and turbulence seed (default: 0)")
     run.add_argument(
         "--param",
         type=_param,
@@ -184,11 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME=VALUE",
         help="initial parameter value, e.g. COM_OF_LOSS_T=0.5 (repeatable)",
     )
-    run.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
+    run.add_argument("--duration", type=POSITIVE, metavar="S", help="stop after S wall seconds")
     run.add_argument("--quiet", action="store_true", help="no status line")
     run.add_argument(
         "--parent-pid",
-        type=int,
+        type=whole(1),
         metavar="PID",
         help="stop as soon as process PID, which started this one, has ended, however it "
         "ended (groundctl --sim and the console pass their own)",

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from groundctl.control.types import ConfigError
+from labspec.arguments import POSITIVE, SEED, whole
 from labspec.lab_params import VISION_LAB
 from sim_bridge.mocap.server import MocapOptions, NatNetServer
 from sim_bridge.px4_truth import GeodeticOrigin, QuantisedPositionFilter
@@ -276,7 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--rootfs", default=os.environ.get("PX4_SITL_ROOTFS"), metavar="DIR",
         help="the build's rootfs folder (default: $PX4_SITL_ROOTFS)",
     )  # fmt: skip
-    px4.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 -i N (default 0)")
+    px4.add_argument(
+        "--instance", type=whole(0, 99), default=0, metavar="N", help="PX4 -i N (default 0)"
+    )
     px4.add_argument(
         "--attach", action="store_true",
         help="bridge an instance that is already running instead of starting one",
@@ -293,8 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     links = parser.add_argument_group("mocap link")
     add_mocap_arguments(parser, links)
-    parser.add_argument("--seed", type=int, default=0, help="mocap noise seed")
-    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.add_argument("--seed", type=SEED, default=0, help="mocap noise seed")
+    parser.add_argument("--duration", type=POSITIVE, metavar="S", help="stop after S seconds")
     return parser
 
 

@@ -120,3 +120,46 @@ def test_sim_bridge_bad_options_are_clear_errors(args, message):
     result = sim_bridge("--gcs", "none", "--duration", "0.1", *args)
     assert result.returncode == 2 and message in result.stderr, result.stderr
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("argv", "option", "says"),
+    [
+        (["bench", "--step-cost", "--steps", "0"], "--steps", "0 is outside [1, 1e+07]"),
+        (["bench", "--realtime", "--repeats", "-2"], "--repeats", "outside [1, 1000]"),
+        (["bench", "wind-path", "--seeds", "x"], "--seeds", "'x' is not a whole number"),
+        (["bench", "--realtime", "--duration", "inf"], "--duration", "inf is outside (0, ∞)"),
+        (["bench", "wind-path", "--truncate", "-1"], "--truncate", "outside (0, ∞)"),
+        (["fly", "missions/circle.toml", "--tick", "often"], "--tick", "invalid choice"),
+        (["demo", "--duration", "nan"], "--duration", "nan is outside"),
+    ],
+)
+def test_a_bad_value_for_groundctl_is_a_usage_error(argv, option, says, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and f"argument {option}" in err and says in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "option", "says"),
+    [
+        (["--seed", "-1"], "--seed", "-1 is outside [0, 4.29497e+09]"),
+        (["--mocap-data-port", "70000"], "--mocap-data-port", "outside [1, 65535]"),
+        (["--mocap-drop", "1.5"], "--mocap-drop", "1.5 is outside [0, 1]"),
+        (["--mocap-rate", "0"], "--mocap-rate", "outside [1, 1000]"),
+        (["--inner-rate", "-500"], "--inner-rate", "outside (0, ∞)"),
+        (["--turbulence", "nan"], "--turbulence", "nan is outside [0, ∞)"),
+        (["--speed", "1e9"], "--speed", "outside [0.05, 100]"),
+        (["--parent-pid", "0"], "--parent-pid", "0 is outside [1, ∞)"),
+        (["--duration", "abc"], "--duration", "'abc' is not a number"),
+    ],
+)
+def test_a_bad_value_for_sim_bridge_is_a_usage_error(argv, option, says, capsys):
+    from sim_bridge.cli import build_parser
+
+    with pytest.raises(SystemExit) as exit_:
+        build_parser().parse_args(argv)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and f"argument {option}" in err and says in err
