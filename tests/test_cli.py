@@ -108,9 +108,9 @@ def test_sim_bridge_runs_prints_status_and_stops_cleanly():
     ("args", "message"),
     [
         (["--mocap", "udp://127.0.0.1"], "use none or natnet://HOST"),
-        (["--mocap-rate", "5000"], "mocap rate must be 1..1000 Hz"),
+        (["--mocap-rate", "5000"], "argument --mocap-rate: 5000 is outside [1, 1000]"),
         (["--vehicle", "nowhere.toml"], "neither a preset"),
-        (["--speed", "0"], "speed must be in"),
+        (["--speed", "0"], "argument --speed: 0 is outside [0.05, 100]"),
         (["--param", "COM_OF_LOSS_T=99"], "outside"),
         (["--payload", "slung:-1:0.3"], "mass must be > 0"),
         (["--mavlink", "foo://"], "'foo://' is not a MAVLink endpoint: use udpout:HOST:PORT"),

@@ -10,6 +10,7 @@ is counted and dropped.
 from __future__ import annotations
 
 import asyncio
+import math
 import socket
 import time
 from collections.abc import Callable
@@ -189,15 +190,14 @@ class NatNetSource:
         if body is None:
             return
         qx, qy, qz, qw = body.quaternion
-        quaternion = np.array([qw, qx, qy, qz])
         valid = body.tracking_valid
         if valid:  # the tracker refuses, and counts, a pose outside labspec.ranges
-            with np.errstate(all="ignore"):
-                norm = float(np.linalg.norm(quaternion))
-                unit = quaternion / norm if norm > 0.0 else np.full(4, np.nan)
+            norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            if obeys("quaternion norm", norm):  # normalised, any norm would pass the tracker
+                unit = np.array([qw / norm, qx / norm, qy / norm, qz / norm])
                 position, attitude = self.convention.to_ned(np.array(body.position), unit)
-            if not obeys("quaternion norm", norm):  # normalised, it would pass the tracker
-                attitude = np.full(4, np.nan)
+            else:
+                position, attitude = np.array(body.position), np.full(4, np.nan)
         else:
             position, attitude = np.full(3, np.nan), np.array([1.0, 0.0, 0.0, 0.0])
         assert self.info is not None
