@@ -342,6 +342,7 @@ async def fly(
         deadline = began
         caught_up = 0
         previous_stamp: float | None = None
+        stepped_on: PoseSample | None = None
         stats = source.stats()
         while True:
             step = dt
@@ -350,7 +351,10 @@ async def fly(
                 fresh = await wakeup.wait(POSE_WAIT * dt)
                 now = time.monotonic()
                 sample = source.latest()
-                if fresh and sample is not None:
+                # a pose that came while the last tick ran leaves the wake-up set, and
+                # the last tick may already have stepped on it: once per pose
+                if fresh and sample is not None and sample is not stepped_on:
+                    stepped_on = sample
                     t = max(0.0, sample.received - began)  # the pose's own arrival
                     late = now - sample.received  # how long it waited for us
                     stamp = (
@@ -359,7 +363,7 @@ async def fly(
                     if previous_stamp is not None:
                         step = min(max(stamp - previous_stamp, step_bounds[0]), step_bounds[1])
                     previous_stamp = stamp
-                else:  # no pose for POSE_WAIT intervals: the guard looks at its age
+                else:  # no new pose for POSE_WAIT intervals: the guard looks at its age
                     fresh, t, late = False, now - began, 0.0
             else:
                 now = time.monotonic()

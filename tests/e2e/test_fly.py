@@ -166,9 +166,9 @@ def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
     assert np.all(handoff >= arrival)
     seen = np.isfinite(received)
     assert seen.mean() > 0.95 and np.all(received[seen] >= handoff[seen])
-    period = 1.0 / metrics["mocap_rate_hz"]
+    period = 1.0 / config["rate_hz"]  # the nominal the flight was built at (its pose rate)
     steps = ticks["step_dt"][flown][1:]
-    assert np.all((steps >= 0.25 * period - 1e-9) & (steps <= 2.5 * period + 1e-9))
+    assert np.all((steps >= 0.25 * period * (1 - 1e-5)) & (steps <= 2.5 * period * (1 + 1e-5)))
     assert np.median(steps) == pytest.approx(period, rel=0.25)
     for key in ("mocap_to_setpoint_p50_ms", "setpoint_to_vehicle_p99_ms"):
         assert math.isfinite(metrics[key]) and metrics[key] > 0
