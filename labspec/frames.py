@@ -39,16 +39,6 @@ BODIES = {
 """``B`` (FRD ← rigid-body local axes) per convention."""
 
 
-def _product(a: list[float], b: list[float]) -> list[float]:
-    """Hamilton product ``a ⊗ b`` of two ``[w, x, y, z]`` lists (as :func:`quat_multiply`)."""
-    return [
-        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
-    ]
-
-
 def _rz(yaw: float) -> Vec:
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -84,21 +74,11 @@ class FrameConvention:
         object.__setattr__(self, "_q_body", q_body)
 
     def to_ned(self, position: Vec, attitude: Vec) -> tuple[Vec, Vec]:
-        """Mocap position and ``[w, x, y, z]`` attitude (body → mocap world) → NED, FRD → NED.
-
-        In plain floats (every frame's way to the control loop goes through here):
-        ``q_world ⊗ q ⊗ q_body*``, normalised, with a non-negative scalar part."""
-        w = self._world.tolist()
-        x, y, z = (float(v) for v in position)
-        p = np.array([w[0][0] * x + w[0][1] * y + w[0][2] * z,
-                      w[1][0] * x + w[1][1] * y + w[1][2] * z,
-                      w[2][0] * x + w[2][1] * y + w[2][2] * z])  # fmt: skip
-        a = _product(self._q_world.tolist(), [float(v) for v in attitude])
-        b0, b1, b2, b3 = self._q_body.tolist()
-        q = _product(a, [b0, -b1, -b2, -b3])
-        norm = math.sqrt(sum(v * v for v in q))
-        sign = -1.0 if q[0] < 0 else 1.0
-        return p, np.array([sign * v / norm for v in q])
+        """Mocap position and ``[w, x, y, z]`` attitude (body → mocap world) → NED, FRD → NED."""
+        p: Vec = self._world @ np.asarray(position, dtype=np.float64)
+        q = quat_multiply(quat_multiply(self._q_world, attitude), quat_conjugate(self._q_body))
+        q = q / np.linalg.norm(q)
+        return p, (-q if q[0] < 0 else q)
 
     def from_ned(self, position: Vec, attitude: Vec) -> tuple[Vec, Vec]:
         """The inverse: what this mocap system reports for a NED/FRD pose."""

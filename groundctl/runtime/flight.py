@@ -333,8 +333,8 @@ async def fly(
         streaming = True
         schedule = list(mission.disturbances) if opts.apply_disturbances else []
         changes: list[asyncio.Future[None]] = []
-        wakeup = PoseWakeup(asyncio.get_running_loop())
         if on_mocap:
+            wakeup = PoseWakeup(asyncio.get_running_loop())
             unsubscribe = source.on_pose(wakeup)
         tell(f"loop: {'a tick per new pose' if on_mocap else f'{rate:g} Hz deadlines'}; "
              f"receipts from the vehicle: {'yes' if receipts is not None else 'none'}")  # fmt: skip
