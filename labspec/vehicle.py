@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import MISSING, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -112,6 +112,30 @@ class Vehicle:
     def yaw_moment_ratio(self) -> float:
         """``κ = k_m / k_f``, m: yaw moment per newton of rotor thrust."""
         return self.moment_coefficient / self.thrust_coefficient
+
+    def with_errors(
+        self,
+        mass: float = 0.0,
+        inertia: float = 0.0,
+        thrust: float = 0.0,
+        motor_tau: float = 0.0,
+    ) -> Vehicle:
+        """This vehicle built differently from its description: each argument a
+        fraction (``0.1``: 10 % more) of the mass, the three moments of inertia, the
+        thrust coefficient ``k_f`` and both motor time constants. What a controller that
+        keeps this (nominal) description meets as model error."""
+        for label, value in (("mass", mass), ("inertia", inertia), ("thrust", thrust),
+                             ("motor_tau", motor_tau)):  # fmt: skip
+            if not (math.isfinite(value) and -0.9 <= value <= 9.0):
+                raise ConfigError(f"{label} error must be a fraction in [-0.9, 9], got {value!r}")
+        return replace(
+            self,
+            mass=self.mass * (1 + mass),
+            inertia=tuple(i * (1 + inertia) for i in self.inertia),  # type: ignore[arg-type]
+            thrust_coefficient=self.thrust_coefficient * (1 + thrust),
+            motor_time_constant_up=self.motor_time_constant_up * (1 + motor_tau),
+            motor_time_constant_down=self.motor_time_constant_down * (1 + motor_tau),
+        )
 
     def rotor_positions(self) -> Vec:
         """Hub positions (4 × 3, m) in FRD relative to the body origin."""

@@ -212,6 +212,10 @@ class SimulationConfig:
     """A simulated flight's fixed setup; ``events`` are ``(time_s, event)`` pairs."""
 
     vehicle: Vehicle = field(default_factory=lambda: PRESETS["standard"])
+    design_vehicle: Vehicle | None = None
+    """The vehicle the inner loop (gains, mixer, thrust scale) and the known model of the
+    lumped disturbance are designed for; ``None``: the flown ``vehicle``. Different from
+    it, the difference is model error (:meth:`labspec.vehicle.Vehicle.with_errors`)."""
     physics_hz: float = 1000.0
     inner: InnerLoopConfig = field(default_factory=InnerLoopConfig)
     transport_delay: float = 0.0
@@ -353,6 +357,8 @@ class MocapModel:
     """m, standard deviation per axis."""
     attitude_noise_deg: float = 0.1
     latency: float = 0.005
+    dropout: float = 0.0
+    """Probability that a frame is lost (the loop keeps the last pose it had)."""
     velocity_cutoff_hz: float = 20.0
     seed: int = 0
 
@@ -365,6 +371,8 @@ class MocapModel:
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"mocap {key} must be >= 0, got {value!r}")
+        if not (math.isfinite(self.dropout) and 0.0 <= self.dropout < 1.0):
+            raise ConfigError(f"mocap dropout must be in [0, 1), got {self.dropout!r}")
 
 
 class _MocapSampler:
@@ -376,7 +384,9 @@ class _MocapSampler:
         self.velocity = VelocityFilter(model.velocity_cutoff_hz)
         self.pending: deque[tuple[float, Vec, Vec]] = deque()
         self.next_sample = sim.time
+        self.started = False  # the first frame is never lost: the loop starts on it
         self.observe(sim)
+        self.started = True
         stamp, position, attitude = self.pending.popleft()
         self.current = VehicleState(position, self.velocity.update(stamp, position), attitude)
 
@@ -388,8 +398,10 @@ class _MocapSampler:
             angle = math.radians(m.attitude_noise_deg) * self.rng.standard_normal(3)
             small = np.array([1.0, angle[0] / 2, angle[1] / 2, angle[2] / 2])
             attitude = quat_multiply(truth.attitude, small / np.linalg.norm(small))
-            self.pending.append((sim.time, position, attitude))  # stamped when taken
             self.next_sample += 1.0 / m.rate_hz
+            if m.dropout and self.started and self.rng.random() < m.dropout:
+                continue  # lost on the way: the next one that arrives is differenced
+            self.pending.append((sim.time, position, attitude))  # stamped when taken
 
     def state(self, now: float) -> VehicleState:
         while self.pending and self.pending[0][0] + self.model.latency <= now + 1e-9:
@@ -429,10 +441,11 @@ class Simulation:
         self.last_row = np.zeros(LOG_COLUMNS)
         cfg = self.config
         self.vehicle = cfg.vehicle
-        self.model = cfg.vehicle.known_model()
+        design = cfg.design_vehicle or cfg.vehicle
+        self.model = design.known_model()
         self.dt_inner = 1.0 / cfg.inner.rate_hz
         self.substeps = round(cfg.physics_hz / cfg.inner.rate_hz)
-        self.gains = inner_gains(cfg.inner, cfg.vehicle)
+        self.gains = inner_gains(cfg.inner, design)
         self.inner_state = np.zeros(inner.STATE_SIZE)
         self.sensors = SensorSampler(cfg.inner_sensors, cfg.inner.rate_hz, cfg.seed)
         self.time = 0.0

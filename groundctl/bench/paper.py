@@ -46,6 +46,9 @@ GAIN_SETS = ("published", "mission")
 """The default sets; ``tuned`` (the bounded search of ``tuning.py``) is added by ``make bench``."""
 OBSERVER_READINGS = ("commanded", "realised")
 """The published gains are flown under both readings of the observer input."""
+ModelError = tuple[float, float, float, float]
+"""Fractions by which the flown vehicle's mass, inertia, thrust coefficient and motor
+time constants differ from its description (:meth:`labspec.vehicle.Vehicle.with_errors`)."""
 VARIANTS: dict[str, dict[str, Any]] = {
     "ladrc": {"velocity_feedforward": True},
     "nlmpc": {"offset_free": True, "reference_acceleration": True},
@@ -66,6 +69,8 @@ class BenchRun:
     lost_control: bool
     reason: str
     duration_s: float
+    lost_at: float = math.nan
+    """s of mission time when control was lost (NaN: it was not)."""
     observer_input: str = "none"
     """``commanded`` or ``realised`` (the observer's known input), ``none`` without one."""
     label: str = ""
@@ -98,9 +103,20 @@ class BenchRun:
 
 
 def lost_control(log: SimulationLog, guard: GuardLimits, window: tuple[float, float]) -> str | None:
+    """The runtime guard's verdict on a lockstep flight (:func:`loss_event`) in words."""
+    return _in_words(loss_event(log, guard, window))
+
+
+def _in_words(event: tuple[str, float] | None) -> str | None:
+    return None if event is None else f"{event[0]} at t = {event[1]:.1f} s"
+
+
+def loss_event(
+    log: SimulationLog, guard: GuardLimits, window: tuple[float, float]
+) -> tuple[str, float] | None:
     """The runtime guard's verdict on a lockstep flight: the earliest of leaving the
     geofence, tilting past the limit, touching the ground while the mission is flying,
-    or a non-finite state, with its time."""
+    or a non-finite state, and its time (s)."""
     finite = np.all(np.isfinite(log.position), axis=1) & np.all(np.isfinite(log.euler), axis=1)
     lo, hi = np.array(guard.geofence_min), np.array(guard.geofence_max)
     with np.errstate(invalid="ignore"):
@@ -118,7 +134,7 @@ def lost_control(log: SimulationLog, guard: GuardLimits, window: tuple[float, fl
     if not first:
         return None
     index, name = min(first)
-    return f"{name} at t = {log.t[index]:.1f} s"
+    return name, float(log.t[index])
 
 
 def _observer_error(f_hat: Vec, f_true: Vec, keep: Vec) -> list[float] | None:
@@ -160,13 +176,20 @@ def run_outer(
     overrides: dict[str, Any] | None = None,
     observer: str | None = None,
     variant: dict[str, Any] | None = None,
+    model_error: ModelError | None = None,
+    mocap: MocapModel | None = None,
+    inner_loop: str = "cfo",
 ) -> BenchRun:
     """Fly ``name`` through an outer scenario with the ``gains`` set: ``published``,
     ``mission`` (the file's), or ``tuned`` (``overrides`` from the bounded search);
     ``observer`` reads the observer input so instead of as the set says; ``variant``
-    switches on additions of :data:`~groundctl.control.registry.ADDITIONS`."""
+    switches on additions of :data:`~groundctl.control.registry.ADDITIONS`.
+    ``model_error`` builds the flown vehicle differently from the one the controller and
+    the inner loop (``inner_loop``: ``cfo`` or ``px4``) are told of; ``mocap`` replaces the
+    loopback path's measurement (its seed is ``seed``)."""
     mission = scenario.mission
     vehicle = load_vehicle(mission.vehicle)
+    flown = vehicle if model_error is None else vehicle.with_errors(*model_error)
     if gains == "mission":
         config = mission.config_for(name)
     else:
@@ -181,17 +204,22 @@ def run_outer(
     mission.check_reference()
     trajectory = mission.trajectory()
     duration = trajectory.duration if truncate is None else min(truncate, trajectory.duration)
-    sim = Simulation(SimulationConfig(vehicle=vehicle, transport_delay=TRANSPORT_DELAY, seed=seed))
+    sim = Simulation(SimulationConfig(
+        vehicle=flown, design_vehicle=vehicle, inner=InnerLoopConfig(kind=inner_loop),
+        transport_delay=TRANSPORT_DELAY, seed=seed,
+    ))  # fmt: skip
+    measurement = MocapModel(seed=seed) if mocap is None else dataclasses.replace(mocap, seed=seed)
     log = sim.fly(
         controller, trajectory.at, duration, rate, name,
-        measurement=MocapModel(seed=seed), actions=_schedule(scenario),
+        measurement=measurement, actions=_schedule(scenario),
     )  # fmt: skip
     start, end = mission.tracking_window()
     window = (start, min(end, duration))
     rows = np.minimum(np.searchsorted(log.t, log.t_outer), len(log.t) - 1)
     metrics = tracking_metrics(log.t_outer, log.position[rows], log.reference, window)
     keep = (log.t_outer >= window[0]) & (log.t_outer <= window[1])
-    reason = lost_control(log, mission.guard, window)
+    event = loss_event(log, mission.guard, window)
+    reason = _in_words(event)
     f_true = log.f_true_velocity_realised if reading == "realised" else log.f_true_velocity
     trace = {
         "t": log.t_outer, "position": log.position[rows], "reference": log.reference,
@@ -200,6 +228,7 @@ def run_outer(
     return BenchRun(
         scenario.name, name, gains, seed, reason is not None, reason or "completed",
         float(metrics["duration_s"]),  # type: ignore[arg-type]
+        lost_at=math.nan if event is None else event[1],
         observer_input=reading,
         label=variant_label(name, config),
         rmse_m=float(metrics["rmse_m"]),  # type: ignore[arg-type]
