@@ -30,6 +30,68 @@ def _controller_list(text: str, extra: tuple[str, ...] = ()) -> list[str]:
     return names
 
 
+def _campaign(args: argparse.Namespace) -> int:
+    from groundctl.bench.campaign.store import StoreError
+    from groundctl.mission.schema import MissionError
+
+    try:
+        return _campaign_command(args)
+    except (MissionError, StoreError) as err:
+        print(f"groundctl campaign: {err}", file=sys.stderr)
+        return 2
+
+
+def _campaign_command(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from groundctl.bench.campaign.report import write_report
+    from groundctl.bench.campaign.runner import measure_scaling, run_campaign
+    from groundctl.bench.campaign.spec import load_campaign
+    from groundctl.bench.campaign.store import ResultStore
+
+    if args.target == "report":
+        if args.path is None:
+            print("groundctl campaign report: name the campaign's output folder", file=sys.stderr)
+            return 2
+        argv = ["campaign", "report", args.path]
+        if args.markdown:
+            argv += ["--markdown", args.markdown]
+        markdown = Path(args.markdown) if args.markdown else None
+        print(f"report: {write_report(args.path, argv, markdown)}")
+        return 0
+    scaling = args.target == "scaling"
+    if scaling and args.path is None:
+        print("groundctl campaign scaling: name the campaign file", file=sys.stderr)
+        return 2
+    if not scaling and args.path is not None:
+        print(f"groundctl campaign: unexpected {args.path!r} after the file", file=sys.stderr)
+        return 2
+    campaign = load_campaign(args.path if scaling else args.target)
+    out = Path(args.out or Path("campaigns") / campaign.name)
+    if scaling:
+        result = measure_scaling(campaign, args.flights)
+        store = ResultStore(out)
+        try:
+            store.add_scaling(result.flights, result.serial_per_s, result.ray_per_s,
+                              result.startup_s)  # fmt: skip
+        finally:
+            store.close()
+        print(f"{result.flights} flights: 2 workers / 1 worker = {result.ratio:.2f}× "
+              f"(target ≥ 1.7×); Ray's overhead per flight {result.overhead:+.1%} of the "
+              f"plain loop's (target ≤ 10 %); kept in {out}")  # fmt: skip
+        return 0
+    summary = run_campaign(campaign, out, args.address, args.workers)
+    if summary.before == summary.total:
+        print(f"nothing to fly: all {summary.total} flights are stored in {out}")
+        return 0
+    minutes = summary.seconds / 60
+    print(f"{summary.flown} flights in {minutes:.1f} min on {summary.workers} CPUs "
+          f"({summary.flown / summary.seconds if summary.seconds else 0:.2f} flights/s), "
+          f"{summary.lost} lost control; {summary.before + summary.flown} of {summary.total} "
+          f"stored in {out}")  # fmt: skip
+    return 130 if summary.stopped else 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     if not (args.scenarios or args.sweeps or args.step_cost or args.realtime or args.latency):
         print(
@@ -646,6 +708,43 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument("--connect", default=DEFAULT_CONNECT, metavar="URL")
     lab.add_argument("--timeout", type=POSITIVE, default=30.0, help="s to find the vehicle")
     lab.set_defaults(run=_lab_params)
+
+    campaign = commands.add_parser(
+        "campaign",
+        help="thousands of lockstep flights on Ray: campaign FILE | report OUT | scaling FILE",
+        description="campaign FILE flies every flight of a campaign file not yet stored "
+        "(Ctrl-C stops, the same command resumes); campaign report OUT writes its report; "
+        "campaign scaling FILE times the same flights in a loop and on 1 and 2 Ray workers.",
+    )
+    campaign.add_argument("target", metavar="FILE|report|scaling")
+    campaign.add_argument(
+        "path",
+        nargs="?",
+        metavar="OUT|FILE",
+        help="report: the campaign's output folder; scaling: its file",
+    )
+    campaign.add_argument("--out", metavar="DIR", help="output folder (default: campaigns/NAME)")
+    campaign.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        help="an existing Ray cluster (default: a local Ray on this machine)",
+    )
+    campaign.add_argument(
+        "--workers", type=whole(1, 4096), metavar="N", help="local Ray's CPUs (default: every core)"
+    )
+    campaign.add_argument(
+        "--flights",
+        type=whole(2, 100_000),
+        default=40,
+        metavar="N",
+        help="scaling: how many flights to time (default: 40)",
+    )
+    campaign.add_argument(
+        "--markdown",
+        metavar="FILE",
+        help="report: write it here (default: OUT/report.md), plots beside",
+    )
+    campaign.set_defaults(run=_campaign)
 
     demo = commands.add_parser("demo", help="fly every controller on the design model")
     demo.add_argument(
