@@ -57,7 +57,9 @@ def _campaign_command(args: argparse.Namespace) -> int:
         if args.markdown:
             argv += ["--markdown", args.markdown]
         markdown = Path(args.markdown) if args.markdown else None
-        print(f"report: {write_report(args.path, argv, markdown)}")
+        written = write_report(args.path, argv, markdown)
+        print(written.read_text(encoding="utf-8"))
+        print(f"report: {written}")
         return 0
     scaling = args.target == "scaling"
     if scaling and args.path is None:

@@ -151,7 +151,7 @@ def test_a_stored_row_flies_again_to_the_same_result(flown: dict[str, Any]) -> N
     picked = [rows[0], rows[len(rows) // 2], rows[-1]]
     for stored in picked:
         row = {k: stored[k] for k in (*campaign.rows()[0].keys(),)}
-        again = fly_row(row, campaign.scenarios[row["scenario"]], campaign.duration)
+        again = fly_row(row, campaign.scenarios[row["scenario"]])
         for key in ("status", "lost_control", "reason", "rmse_m", "rmse_x_m", "max_z_m",
                     "mae_y_m", "fhat_error_x", "lost_at"):  # fmt: skip
             assert _same(again[key], stored[key]), (key, again[key], stored[key])

@@ -90,13 +90,10 @@ def conditions(scenario: Scenario, row: dict[str, Any]) -> Scenario:
 
 
 def fly_row(
-    row: dict[str, Any],
-    scenario: Scenario,
-    duration: float | None = None,
-    overrides: dict[str, Any] | None = None,
+    row: dict[str, Any], scenario: Scenario, overrides: dict[str, Any] | None = None
 ) -> dict[str, Any]:
     """Fly one campaign row on ``scenario`` (the one its ``scenario`` names), for at most
-    ``duration`` s; ``overrides`` are the tuned gains when ``gains`` is ``tuned``.
+    its ``duration``; ``overrides`` are the tuned gains when ``gains`` is ``tuned``.
     Returns the row with :data:`RESULTS` added."""
     wall, cpu = time.perf_counter(), time.process_time()
     gains = row["gains"]
@@ -106,7 +103,7 @@ def fly_row(
             row["controller"],
             "published" if gains == "realised" else gains,
             row["seed"],
-            truncate=duration,
+            truncate=row["duration"],
             overrides=overrides,
             observer="realised" if gains == "realised" else None,
             model_error=(

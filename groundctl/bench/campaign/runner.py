@@ -62,10 +62,9 @@ def ray_session(address: str | None, workers: int | None) -> Iterator[Any]:
 def _fly_task(
     row: dict[str, Any],
     scenarios: dict[str, Scenario],
-    duration: float | None,
     overrides: dict[str, Any] | None,
 ) -> dict[str, Any]:
-    result = fly_row(row, scenarios[row["scenario"]], duration, overrides)
+    result = fly_row(row, scenarios[row["scenario"]], overrides)
     result["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     return result
 
@@ -263,7 +262,7 @@ def _dispatch(
                 if row is None:
                     break
                 overrides = tuned.get(row["controller"]) if row["gains"] == "tuned" else None
-                pending.append(task.remote(row, scenarios, campaign.duration, overrides))
+                pending.append(task.remote(row, scenarios, overrides))
             if not pending:
                 return
             ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
@@ -319,10 +318,10 @@ def measure_scaling(
     """Time the same ``count`` flights serially and on Ray with 1 and 2 workers."""
     rows = sample_rows(campaign, count)
     scenarios = campaign.scenarios
-    fly_row(rows[0], scenarios[rows[0]["scenario"]], campaign.duration)  # compile, import
+    fly_row(rows[0], scenarios[rows[0]["scenario"]])  # compile, import
     started = time.perf_counter()
     for row in rows:
-        fly_row(row, scenarios[row["scenario"]], campaign.duration)
+        fly_row(row, scenarios[row["scenario"]])
     serial = len(rows) / (time.perf_counter() - started)
     tell(f"plain loop: {serial:.3f} flights/s")
     rates: dict[int, float] = {}
@@ -333,12 +332,10 @@ def measure_scaling(
             task = ray.remote(num_cpus=1, max_retries=0)(_fly_task)
             shared = ray.put(scenarios)
             # warm every worker (start, imports, compilation) before the clock starts
-            ray.get(
-                [task.remote(rows[0], shared, campaign.duration, None) for _ in range(2 * workers)]
-            )
+            ray.get([task.remote(rows[0], shared, None) for _ in range(2 * workers)])
             startup[workers] = time.perf_counter() - began
             started = time.perf_counter()
-            ray.get([task.remote(row, shared, campaign.duration, None) for row in rows])
+            ray.get([task.remote(row, shared, None) for row in rows])
             rates[workers] = len(rows) / (time.perf_counter() - started)
         tell(
             f"Ray, {workers} worker{'s' if workers > 1 else ''}: {rates[workers]:.3f} flights/s "

@@ -171,8 +171,9 @@ class Campaign:
     """Each arm's scenario, loaded (by the name its rows carry)."""
 
     def rows(self) -> list[dict[str, Any]]:
-        """Every flight of the campaign, in a fixed order: its factors, ``seed``, ``arm``
-        and ``flight_id`` (a digest of the factors and seed, the key a rerun resumes by)."""
+        """Every flight of the campaign, in a fixed order: its factors, ``seed``,
+        ``duration`` (s, ``None``: the whole mission), ``arm`` and ``flight_id`` (a
+        digest of the factors, seed and duration: the key a rerun resumes by)."""
         out: list[dict[str, Any]] = []
         for index, arm in enumerate(self.arms):
             out += _grid(self, index, arm) if self.sampling == "grid" else _draws(self, index, arm)
@@ -180,8 +181,11 @@ class Campaign:
 
 
 def flight_id(row: dict[str, Any]) -> str:
-    """A flight's identity: its factors and seed (nothing else)."""
+    """A flight's identity: its factors, seed and (if the campaign cuts flights short)
+    duration; nothing else."""
     key = {name: row[name] for name in FACTORS} | {"seed": row["seed"]}
+    if row["duration"] is not None:
+        key["duration"] = row["duration"]
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -193,6 +197,7 @@ def _derived_seed(campaign_seed: int, *path: int) -> int:
 def _row(campaign: Campaign, arm: int, values: dict[str, Any], seed: int) -> dict[str, Any]:
     row = {name: values.get(name, factor.default) for name, factor in FACTORS.items()}
     row["seed"] = seed
+    row["duration"] = campaign.duration
     row["arm"] = arm
     row["flight_id"] = flight_id(row)
     return row

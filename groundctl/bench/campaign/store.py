@@ -20,6 +20,7 @@ TEXT_RESULTS = ("status", "reason", "observer_input", "gains_flown")
 COLUMNS: dict[str, str] = {
     **{name: "VARCHAR" if f.kind == "choice" else "DOUBLE" for name, f in FACTORS.items()},
     "seed": "BIGINT",
+    "duration": "DOUBLE",
     "arm": "INTEGER",
     "flight_id": "VARCHAR PRIMARY KEY",
     **{
@@ -68,6 +69,9 @@ class ResultStore:
         if not read_only:
             columns = ", ".join(f'"{k}" {v}' for k, v in COLUMNS.items())
             self.db.execute(f"CREATE TABLE IF NOT EXISTS flights ({columns})")
+            for name, kind in COLUMNS.items():  # a store made by an older groundctl
+                if "PRIMARY" not in kind:
+                    self.db.execute(f'ALTER TABLE flights ADD COLUMN IF NOT EXISTS "{name}" {kind}')
             self.db.execute(
                 "CREATE TABLE IF NOT EXISTS runs (started_at DOUBLE, finished_at DOUBLE, "
                 "flights INTEGER, workers INTEGER, address VARCHAR, host VARCHAR, "
