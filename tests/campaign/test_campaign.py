@@ -229,3 +229,21 @@ def test_without_ray_the_command_says_how_to_get_it(
     assert main(["campaign", str(SMALL), "--out", str(tmp_path / "out")]) == 2
     assert 'campaigns run on Ray: pip install -e ".[campaign]"' in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_run_is_on_record_with_its_flights_even_when_it_never_ends(tmp_path: Path) -> None:
+    """A kill leaves the run as it was at its last commit: stopped, its flights counted."""
+    rows = load_campaign(SMALL).rows()[:3]
+    results = [r | {"status": "completed", "lost_control": False, "wall_s": 0.1} for r in rows]
+    store = ResultStore(tmp_path)
+    store.start_run(2, "local")
+    store.add(results[:2])
+    store.add(results[2:])
+    with pytest.raises(Exception, match=r"(?i)constraint|duplicate"):
+        store.add(results[:1])  # a flight is never stored twice
+    store.close()  # no end_run: what SIGKILL leaves
+    store = ResultStore(tmp_path, read_only=True)
+    (run,) = store.runs()
+    assert run["flights"] == 3 and run["stopped"] and run["workers"] == 2
+    assert len(store.rows()) == 3
+    store.close()

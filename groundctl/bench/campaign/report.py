@@ -241,6 +241,7 @@ def report(folder: str | Path, plots: Path | None = None) -> tuple[str, list[Pat
         by_group[(row["gains"], row["controller"])].append(row)
     ordered = {g: by_group[g] for g in _order(rows)}
     lost = sum(bool(r["lost_control"]) for r in rows)
+    runs = runs + _unrecorded_run(rows, runs)
     flown_seconds = sum(r["run_seconds"] for r in runs)
     lines = [
         f"{len(rows)} flights of `{source}` ({lost} lost control), stored in "
@@ -266,7 +267,37 @@ def report(folder: str | Path, plots: Path | None = None) -> tuple[str, list[Pat
     return "\n".join(lines), paths
 
 
+def _unrecorded_run(rows: list[dict[str, Any]], runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The flights no run record counts (stored by a run killed before groundctl kept
+    runs on record as they went), as one run timed by the flights' own clocks: from the
+    first one's start (finish minus its wall time) to the last one's finish."""
+    inside = [(r["started_at"], r["finished_at"]) for r in runs]
+    orphans = [r for r in rows if not any(a <= r["finished_at"] <= b + 1.0 for a, b in inside)]
+    if not orphans:
+        return []
+    start = min(r["finished_at"] - r["wall_s"] for r in orphans)
+    end = max(r["finished_at"] for r in orphans)
+    hosts = sorted({r["worker"].split(":")[0] for r in orphans})
+    return [
+        {
+            "flights": len(orphans),
+            "workers": len({r["worker"] for r in orphans}),
+            "host": ", ".join(hosts),
+            "run_seconds": end - start,
+            "stopped": True,
+            "unrecorded": True,
+        }
+    ]
+
+
 def _run_line(run: dict[str, Any]) -> str:
+    if run.get("unrecorded"):
+        return (
+            f"{run['flights']} by a killed run with no record (groundctl then kept runs on "
+            "record only at their end), on "
+            f"{run['workers']} workers of {run['host']} in {run['run_seconds'] / 60:.1f} "
+            "min by the flights' own clocks"
+        )
     stopped = ", stopped" if run["stopped"] else ""
     return (
         f"{run['flights']} on {run['workers']} CPUs of {run['host']} in "

@@ -205,23 +205,24 @@ def run_campaign(
             f"campaign {campaign.name}: {len(rows)} flights, {before} stored, "
             f"{len(todo)} to fly → {folder}"
         )
-        started = time.time()
         if not todo:
             return RunSummary(len(rows), before, 0, 0, 0.0, 0, False)
+        started = time.time()
         with ray_session(address, workers) as ray, _sigterm_as_interrupt():
             cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
             tell(f"Ray: {cpus} CPUs ({'cluster ' + address if address else 'this machine'})")
-            tuned = tuned_overrides(ray, campaign, todo, folder) if todo else {}
+            tuned = tuned_overrides(ray, campaign, todo, folder)
             progress = Progress(campaign.name, len(rows), before, stream)
-            stopped = False
+            stopped = True  # until shown otherwise
+            store.start_run(cpus, address or "local")
             try:
                 _dispatch(ray, campaign, todo, tuned, cpus, store, progress, stop_after)
                 stopped = stop_after is not None and progress.flown < len(todo)
             except KeyboardInterrupt:
-                stopped = True
+                pass
             finally:
                 progress.close()
-                store.add_run(started, progress.flown, cpus, address or "local", stopped)
+                store.end_run(stopped)
             summary = RunSummary(
                 len(rows),
                 before,

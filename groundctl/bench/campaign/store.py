@@ -58,6 +58,7 @@ class ResultStore:
     def __init__(self, folder: str | Path, read_only: bool = False) -> None:
         duckdb = _duckdb()
         self.folder = Path(folder)
+        self.run_started: float | None = None
         path = self.folder / DATABASE
         if read_only and not path.exists():
             raise StoreError(f"{self.folder}: no campaign results here (no {DATABASE})")
@@ -92,7 +93,8 @@ class ResultStore:
         return {r[0] for r in self.db.execute("SELECT flight_id FROM flights").fetchall()}
 
     def add(self, results: list[dict[str, Any]]) -> None:
-        """Insert and commit finished flights (one transaction)."""
+        """Insert and commit finished flights, and count them to the run in progress
+        (one transaction)."""
         if not results:
             return
         names = list(COLUMNS)
@@ -103,7 +105,18 @@ class ResultStore:
         for result in results:
             row = {"finished_at": now, "overrides": "", "worker": ""} | result
             values.append([_plain(row.get(n)) for n in names])
-        self.db.executemany(f"INSERT INTO flights ({quoted}) VALUES ({marks})", values)
+        self.db.execute("BEGIN TRANSACTION")
+        try:
+            self.db.executemany(f"INSERT INTO flights ({quoted}) VALUES ({marks})", values)
+            if self.run_started is not None:
+                self.db.execute(
+                    "UPDATE runs SET flights = flights + ?, finished_at = ? WHERE started_at = ?",
+                    [len(values), now, self.run_started],
+                )
+        except BaseException:
+            self.db.execute("ROLLBACK")
+            raise
+        self.db.execute("COMMIT")
 
     def keep_text(self, source: str, text: str) -> bool:
         """Store the campaign file's text; False if the stored one differs (the file
@@ -117,13 +130,22 @@ class ResultStore:
             return False
         return True
 
-    def add_run(
-        self, started: float, flights: int, workers: int, address: str, stopped: bool
-    ) -> None:
+    def start_run(self, workers: int, address: str) -> None:
+        """Record a run as it starts: its flights are counted as they are stored, and it
+        reads as ``stopped`` (ended before flying all it had to) unless :meth:`end_run`
+        says otherwise, so a killed run is on record too."""
+        self.run_started = time.time()
         self.db.execute(
-            "INSERT INTO runs VALUES (?, ?, ?, ?, ?, ?, ?)",
-            [started, time.time(), flights, workers, address, socket.gethostname(), stopped],
+            "INSERT INTO runs VALUES (?, ?, 0, ?, ?, ?, TRUE)",
+            [self.run_started, self.run_started, workers, address, socket.gethostname()],
         )
+
+    def end_run(self, stopped: bool) -> None:
+        self.db.execute(
+            "UPDATE runs SET finished_at = ?, stopped = ? WHERE started_at = ?",
+            [time.time(), stopped, self.run_started],
+        )
+        self.run_started = None
 
     def rows(self, where: str = "") -> list[dict[str, Any]]:
         """Stored flights as dicts (``where``: an SQL condition)."""
