@@ -332,16 +332,23 @@ def parse_disturbance(item: dict[str, Any], source: str) -> Disturbance:
     return _disturbance(FieldReader("", source), item, 0)
 
 
-def parse_mission(text: str, source: str = "<mission>") -> Mission:
-    """Validate a mission file's text; raises :class:`MissionError`."""
+def read_tables(text: str, source: str, known: set[str]) -> tuple[FieldReader, dict[str, Any]]:
+    """A TOML file's text parsed, refusing a top-level table not in ``known`` (by name
+    and line), with the reader its fields are then checked with."""
     reader = FieldReader(text, source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise MissionError(f"{source}: not valid TOML: {err}") from None
     for key in data:
-        if key not in TOP_LEVEL:
-            raise reader.fail(f"unknown table (known: {', '.join(sorted(TOP_LEVEL))})", key)
+        if key not in known:
+            raise reader.fail(f"unknown table (known: {', '.join(sorted(known))})", key)
+    return reader, data
+
+
+def parse_mission(text: str, source: str = "<mission>") -> Mission:
+    """Validate a mission file's text; raises :class:`MissionError`."""
+    reader, data = read_tables(text, source, TOP_LEVEL)
     meta = data.get("mission", {})
     reader.only("mission", meta, {"name", "description"})
     vehicle = data.get("vehicle", {})

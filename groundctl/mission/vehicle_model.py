@@ -16,14 +16,13 @@ from __future__ import annotations
 import math
 import platform
 import time
-import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 from groundctl.control.attitude_loop import AttitudeLoopModel
 from groundctl.control.types import ConfigError, G, KnownModel
-from groundctl.mission.schema import FieldReader, MissionError
+from groundctl.mission.schema import MissionError, read_tables
 
 
 @dataclass(frozen=True)
@@ -50,14 +49,7 @@ def load_vehicle_model(path: str | Path) -> VehicleModel:
         text = p.read_text(encoding="utf-8")
     except OSError as err:
         raise MissionError(f"{p}: cannot read vehicle model: {err.strerror}") from None
-    reader = FieldReader(text, str(p))
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise MissionError(f"{p}: not valid TOML: {err}") from None
-    for key in data:
-        if key not in ("model", "attitude_loop", "identification"):
-            raise reader.fail("unknown table (known: attitude_loop, identification, model)", key)
+    reader, data = read_tables(text, str(p), {"model", "attitude_loop", "identification"})
     model = data.get("model", {})
     reader.only("model", model, {"name", "hover_thrust"})
     if "hover_thrust" not in model:

@@ -32,7 +32,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,7 +40,7 @@ import numpy as np
 
 from groundctl.bench.scenarios import SCENARIO_DIR, Scenario, load_scenario
 from groundctl.control.registry import CONTROLLERS
-from groundctl.mission.schema import FieldReader, MissionError
+from groundctl.mission.schema import FieldReader, MissionError, read_tables
 
 CAMPAIGN_DIR = Path(__file__).resolve().parents[3] / "missions" / "campaigns"
 SAMPLINGS = ("grid", "latin-hypercube", "random")
@@ -307,14 +306,7 @@ def _scenario(reader: FieldReader, name: str, folder: Path, table: str, index: i
 
 def parse_campaign(text: str, source: str = "<campaign>", folder: Path | None = None) -> Campaign:
     """Validate a campaign file's text; raises :class:`MissionError` naming the field."""
-    reader = FieldReader(text, source)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise MissionError(f"{source}: not valid TOML: {err}") from None
-    for key in data:
-        if key not in ("campaign", "factors", "arm"):
-            raise reader.fail("unknown table (known: arm, campaign, factors)", key)
+    reader, data = read_tables(text, source, {"campaign", "factors", "arm"})
     meta = data.get("campaign", {})
     reader.only("campaign", meta, CAMPAIGN_KEYS)
     if "name" not in meta:
