@@ -86,11 +86,17 @@ class MissionEntry:
     error: str | None = None
 
 
+NOT_MISSIONS = ("vehicles", "campaigns")
+"""Folders of ``missions/`` whose files are another format (vehicle and campaign files)."""
+
+
 def find_missions(folder: Path) -> list[MissionEntry]:
-    """Every ``*.toml`` under ``folder`` that flies (bench-only stand experiments are
-    left out); a file that does not load is listed with its error."""
+    """Every ``*.toml`` under ``folder`` that flies (bench-only stand experiments, vehicle
+    and campaign files are left out); a file that does not load is listed with its error."""
     entries = []
     for path in sorted(folder.rglob("*.toml")):
+        if set(NOT_MISSIONS) & set(path.relative_to(folder).parts[:-1]):
+            continue
         try:
             mission = load_mission(path)
         except MissionError as err:

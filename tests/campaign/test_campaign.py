@@ -247,3 +247,14 @@ def test_a_run_is_on_record_with_its_flights_even_when_it_never_ends(tmp_path: P
     assert run["flights"] == 3 and run["stopped"] and run["workers"] == 2
     assert len(store.rows()) == 3
     store.close()
+
+
+@pytest.mark.parametrize(
+    "path", sorted((ROOT / "missions" / "campaigns").glob("*.toml")), ids=lambda p: p.name
+)
+def test_every_shipped_campaign_validates(path: Path) -> None:
+    campaign = load_campaign(path)
+    rows = campaign.rows()
+    assert len({r["flight_id"] for r in rows}) == len(rows)
+    if path.stem == "paper-robustness":  # the shipped campaign: ≥ 2,000 flights
+        assert len(rows) == 2400

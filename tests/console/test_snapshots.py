@@ -11,7 +11,7 @@ import numpy as np
 from textual.widgets import OptionList, Static
 from textual_plot import PlotWidget
 
-from groundctl.console.app import ConsoleApp
+from groundctl.console.app import ConsoleApp, find_missions
 from groundctl.console.runtime import SERIES, FlightState, RuntimeView
 from groundctl.link.vehicle import TelemetrySnapshot
 from groundctl.mission.schema import load_mission
@@ -107,6 +107,14 @@ async def test_axis_and_units_keys_switch_the_plot_and_panel() -> None:
         await pilot.press("v", "u")  # back to north, in cm
         assert np.allclose(track._datasets[1].y, 100 * north)
         assert "pos cm" in str(app.query_one("#state", Static).content)
+
+
+def test_the_picker_lists_every_shipped_mission_and_no_vehicle_or_campaign_file() -> None:
+    entries = find_missions(MISSIONS)
+    assert [e.error for e in entries if e.error] == []
+    names = {e.path.relative_to(MISSIONS).as_posix() for e in entries}
+    assert {"circle.toml", "circle-wind.toml", "paper/wind-path.toml"} <= names
+    assert not any(n.startswith(("vehicles/", "campaigns/")) for n in names)
 
 
 async def test_mission_picker_shows_the_schedule_and_refuses_a_broken_file(

@@ -122,7 +122,7 @@ MISSIONS = Path(__file__).parents[2] / "missions"
 
 @pytest.mark.parametrize(
     "path",
-    sorted(p for p in MISSIONS.glob("**/*.toml") if "vehicles" not in p.parts),
+    sorted(p for p in MISSIONS.glob("**/*.toml") if not {"vehicles", "campaigns"} & set(p.parts)),
     ids=lambda p: p.name,
 )
 def test_every_shipped_mission_validates_and_has_a_finite_reference(path):
