@@ -258,3 +258,29 @@ def test_every_shipped_campaign_validates(path: Path) -> None:
     assert len({r["flight_id"] for r in rows}) == len(rows)
     if path.stem == "paper-robustness":  # the issue's shipped campaign: ≥ 2,000 flights
         assert len(rows) == 2400
+
+
+def test_tuned_gains_are_the_bounded_re_tune_kept_beside_the_store(tmp_path: Path) -> None:
+    """``gains = "tuned"`` flies the bench's re-tune, found on Ray once and reused."""
+    import json
+
+    from groundctl.bench.tuning import tune
+
+    text = (
+        '[campaign]\nname = "tuned"\nseeds = 2\nduration = 4.0\n\n[factors]\n'
+        'controller = "px4-pid"\ngains = "tuned"\nscenario = "wind-path"\nwind_speed = 0.0\n'
+    )
+    campaign = parse_campaign(text, "tuned.toml", HERE)
+    run_campaign(campaign, tmp_path, workers=1, tell=lambda _: None)
+    kept = json.loads((tmp_path / "tuned.json").read_text())
+    assert kept == {"px4-pid": json.loads(json.dumps(tune("px4-pid").overrides))}
+    made = (tmp_path / "tuned.json").stat().st_mtime_ns
+    more = parse_campaign(text.replace("seeds = 2", "seeds = 3"), "tuned.toml", HERE)
+    summary = run_campaign(more, tmp_path, workers=1, tell=lambda _: None)
+    assert (summary.before, summary.flown) == (2, 1)
+    assert (tmp_path / "tuned.json").stat().st_mtime_ns == made
+    store = ResultStore(tmp_path, read_only=True)
+    rows = store.rows()
+    store.close()
+    assert {r["gains_flown"] for r in rows} == {"tuned"}
+    assert all(json.loads(r["overrides"]) == kept["px4-pid"] for r in rows)
