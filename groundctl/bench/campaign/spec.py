@@ -231,7 +231,7 @@ def _draws(campaign: Campaign, arm_index: int, arm: dict[str, Setting]) -> list[
     for i in range(n):
         values = dict(fixed)
         for j, (name, setting) in enumerate(varied):
-            u = float(unit[i, j]) if varied else 0.0
+            u = float(unit[i, j])
             if isinstance(setting, Levels):
                 values[name] = setting.values[
                     min(int(u * len(setting.values)), len(setting.values) - 1)
