@@ -87,7 +87,8 @@ def hod3_update(
 
 
 def _fsg(x: Vec, d: Vec | float) -> Vec:
-    return (np.sign(x + d) - np.sign(x - d)) / 2.0
+    gate: Vec = (np.sign(x + d) - np.sign(x - d)) / 2.0
+    return gate
 
 
 def fhan(x1: Vec, x2: Vec, r: float, h: float) -> Vec:

@@ -82,7 +82,8 @@ def _lines(period: float, residue: int, low_hz: float, high_hz: float, count: in
         while k in chosen or k < 3:
             k += 3
         chosen.append(k)
-    return np.array(sorted(chosen)) / period
+    lines: Vec = np.array(sorted(chosen)) / period
+    return lines
 
 
 def _multisine(freq: Vec, period: float, peak: float, full_above_hz: float) -> Multisine:
