@@ -114,7 +114,12 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         if done and int(done.group(1)) >= 6:
             process.send_signal(signal.SIGINT)
             break
-    stdout, rest = process.communicate(timeout=120)
+    try:
+        stdout, rest = process.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        stdout, rest = process.communicate()
+        pytest.fail("no exit 120 s after SIGINT:\n" + "".join(seen) + rest + stdout)
     assert process.returncode == 130, "".join(seen) + rest + stdout
     assert "run the same command again" in stdout
     store = ResultStore(out, read_only=True)
