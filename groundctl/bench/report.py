@@ -13,8 +13,8 @@ LATENCY_ONLY = [
     "Every figure is measured on this machine in loopback, on sim-bridge (our model of "
     "PX4, not PX4: PX4 SITL sends no receipts, so setpoint → vehicle exists only here), "
     "by the command above: the floor first, with nothing else running, then two flights "
-    "of `missions/circle.toml` with cfo-mcpcc under `groundctl fly --sim` (sim-bridge at "
-    "nice 10 on the same two cores), one per tick mode.",
+    "of `missions/circle.toml` with cfo-mcpcc under `groundctl fly --sim` (sim-bridge on "
+    "the same two cores), one per tick mode.",
     "",
 ]
 """The preamble of a page with the latency section alone (``docs/latency.md``)."""

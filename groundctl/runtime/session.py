@@ -54,11 +54,6 @@ def free_udp_ports(count: int) -> list[int]:
         return ports
 
 
-SIM_NICENESS = 10
-"""sim-bridge runs this many steps below groundctl's priority: on a 2-core machine the
-flight loop, not the simulator, gets the core when both want one."""
-
-
 @dataclass(frozen=True)
 class SimBridgeLink:
     """How to reach a loopback sim-bridge."""
@@ -75,15 +70,18 @@ class SimBridgeLink:
 def sim_bridge(
     vehicle: str, mocap: bool = True, inner: str = "cfo", owner_pid: int | None = None
 ) -> Iterator[SimBridgeLink]:
-    """sim-bridge in loopback with this vehicle and ``inner`` loop, at a lower priority
-    (SIM_NICENESS). With ``mocap`` the vehicle fuses the NatNet pose groundctl forwards
-    (EKF2_EV_CTRL 3). It stops by itself as soon as ``owner_pid`` (default: this process)
-    has ended, even by SIGKILL."""
+    """sim-bridge in loopback with this vehicle and ``inner`` loop, at groundctl's own
+    priority: it stands for a vehicle with a processor of its own, and niced below other
+    work on a loaded 2-core machine it fell behind real time and the flight lost control
+    (its sockets and mocap thread sleep, so it takes no core it does not need). With
+    ``mocap`` the vehicle fuses the NatNet pose groundctl forwards (EKF2_EV_CTRL 3). It
+    stops by itself as soon as ``owner_pid`` (default: this process) has ended, even by
+    SIGKILL."""
     api, command, data, receipts = free_udp_ports(4)
     args = [
         sys.executable, "-m", "sim_bridge.cli", "--quiet", "--vehicle", vehicle,
         "--inner", inner, "--mavlink", f"udpout:127.0.0.1:{api}", "--gcs", "none",
-        "--parent-pid", str(owner_pid or os.getpid()), "--nice", str(SIM_NICENESS),
+        "--parent-pid", str(owner_pid or os.getpid()),
         "--setpoint-receipts", f"127.0.0.1:{receipts}",
     ]  # fmt: skip
     if mocap:

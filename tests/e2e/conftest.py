@@ -23,7 +23,6 @@ import pytest
 from pymavlink import mavutil
 
 import sim_bridge.mavlink  # noqa: F401  (selects MAVLink 2 before pymavlink loads)
-from groundctl.runtime.session import SIM_NICENESS
 
 
 def free_udp_port() -> int:
@@ -77,7 +76,7 @@ def start_bridge(tmp_path: Path) -> Iterator[Callable[..., Bridge]]:
         log = tmp_path / f"sim-bridge-{len(bridges)}.log"
         command = [
             sys.executable, "-m", "sim_bridge.cli", "--mavlink", f"udpout:127.0.0.1:{api}",
-            "--gcs", f"udpout:127.0.0.1:{gcs}", "--nice", str(SIM_NICENESS), *extra,
+            "--gcs", f"udpout:127.0.0.1:{gcs}", *extra,
         ]  # fmt: skip
         with log.open("wb") as out:
             process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT)
