@@ -147,6 +147,33 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+class _StopRequest:
+    """Ctrl-C or SIGTERM while flights are dispatched, taken as a request: the dispatch
+    loop stops at its next turn (within a second), between two commits of the store.
+    Left to raise KeyboardInterrupt anywhere, one landing inside Ray's or DuckDB's own
+    code was lost under load and the run flew on to the end. A second signal
+    interrupts at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+
+@contextmanager
+def _stop_on_signal() -> Iterator[_StopRequest]:
+    request = _StopRequest()
+    previous = {sig: signal.signal(sig, request) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield request
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def tuned_overrides(
     ray: Any, campaign: Campaign, rows: list[dict[str, Any]], folder: Path
 ) -> dict[str, dict[str, Any]]:
@@ -216,8 +243,9 @@ def run_campaign(
             stopped = True  # until shown otherwise
             store.start_run(cpus, address or "local")
             try:
-                _dispatch(ray, campaign, todo, tuned, cpus, store, progress, stop_after)
-                stopped = stop_after is not None and progress.flown < len(todo)
+                with _stop_on_signal() as stop:
+                    _dispatch(ray, campaign, todo, tuned, cpus, store, progress, stop_after, stop)
+                stopped = progress.flown < len(todo)
             except KeyboardInterrupt:
                 pass
             finally:
@@ -251,13 +279,14 @@ def _dispatch(
     store: ResultStore,
     progress: Progress,
     stop_after: int | None,
+    stop: _StopRequest,
 ) -> None:
     task = ray.remote(num_cpus=1, max_retries=0)(_fly_task)
     scenarios = ray.put(campaign.scenarios)
     queue = iter(todo)
     pending: list[Any] = []
     try:
-        while True:
+        while not stop.requested:
             while len(pending) < IN_FLIGHT_PER_CPU * cpus:
                 row = next(queue, None)
                 if row is None:
