@@ -125,6 +125,18 @@ def test_dropouts_and_occlusions_are_counted():
     assert source.latest().valid  # the last good sample is held through the losses
 
 
+async def drained(source: NatNetSource, limit: float = 1.0) -> None:
+    """Until the source has counted nothing new for 2 ms (at most ``limit`` s)."""
+    end = time.monotonic() + limit
+    counted = -1
+    while time.monotonic() < end:
+        stats = source.stats()
+        if stats.received + stats.malformed == counted:
+            return
+        counted = stats.received + stats.malformed
+        await asyncio.sleep(0.002)
+
+
 def test_ten_thousand_malformed_datagrams_do_not_stop_good_frames():
     server = serve(rate_hz=120.0)
     source = NatNetSource("127.0.0.1", "vehicle", server.options.command_port)
@@ -157,8 +169,8 @@ def test_ten_thousand_malformed_datagrams_do_not_stop_good_frames():
         sender.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton("127.0.0.1"))
         for k in range(12_000):
             sender.sendto(garbage(), (server.options.group, server.options.data_port))
-            if k % 300 == 0:
-                await asyncio.sleep(0.005)
+            if k % 100 == 99:  # the reader runs on this loop: let it empty the socket
+                await drained(source)  # first, or the kernel drops what overflows it
         sender.close()
         await asyncio.sleep(1.0)
         after = source.stats().received
