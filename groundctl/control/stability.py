@@ -375,26 +375,80 @@ FEEDBACK_SCALES = (1.0, 0.85, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)
 OBSERVER_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25)
 
 
+def _meeting(name: str, config: Any, plant: Plant) -> StabilityReport | None:
+    """:func:`check`'s report if ``config`` is valid and meets the margins on every axis;
+    ``None`` at the first axis that misses (a search need not measure the rest). The
+    vertical axis goes first: its fast crossover is judged on the short record, where the
+    horizontal's slow one often needs the long record too, five times the work."""
+    measured: dict[str, AxisMargins] = {}
+    for axis in sorted(AXES, key=lambda a: a != "vertical"):
+        try:
+            report = check(name, config, plant, [axis])
+        except ConfigError:
+            return None
+        if not report.ok:
+            return None
+        measured[axis] = report.axes[0]
+    return StabilityReport(name, plant.loop, tuple(measured[a] for a in AXES))
+
+
+def _fastest(
+    name: str, config: Any, plant: Plant, base: dict[str, Any]
+) -> tuple[dict[str, Any], StabilityReport] | None:
+    """:func:`suggest`'s search with ``base`` overriding ``config``: the first scale of
+    :data:`FEEDBACK_SCALES` that meets, by bisection, then its observer raised."""
+
+    def meeting(s: float, o: float) -> tuple[dict[str, Any], StabilityReport] | None:
+        overrides = base | scaled_overrides(name, s, o, config)
+        try:
+            candidate = with_overrides(config, overrides, name)
+        except ConfigError:
+            return None
+        report = _meeting(name, candidate, plant)
+        return None if report is None else (overrides, report)
+
+    def observer_floor(s: float) -> float:
+        return 1.0 if name == "px4-pid" else s
+
+    low, high = 0, len(FEEDBACK_SCALES)  # the first scale that meets: index in [low, high]
+    found = None
+    while low < high:
+        middle = (low + high) // 2
+        s = FEEDBACK_SCALES[middle]
+        result = meeting(s, observer_floor(s))
+        if result is None:
+            low = middle + 1
+        else:
+            high, found = middle, result
+    if found is None:
+        return None
+    s = FEEDBACK_SCALES[high]
+    for o in sorted(o for o in OBSERVER_SCALES if o > observer_floor(s))[::-1]:
+        raised = meeting(s, o)
+        if raised is not None:
+            return raised
+    return found
+
+
 def suggest(name: str, config: Any, plant: Plant) -> tuple[dict[str, Any], StabilityReport] | None:
     """The fastest gain set of the bench's bandwidth family (feedback × s, observer × o,
     from ``config``) that meets the margins: the largest common scale that does, then
     the observer raised back as far as it still does. If none does with the commanded
     observer input, the same search with the realised one (whose observer leaves the
-    velocity loop). ``None`` if nothing does."""
+    velocity loop). ``None`` if nothing does.
+
+    The common scale is found by bisection of :data:`FEEDBACK_SCALES`, as lower
+    bandwidths against the loop's fixed lags keep more margin: at most 4 gain sets per
+    observer input, then at most 4 observers, where trying every pair took 26 and, run
+    before arming on a loaded machine, minutes. Each is checked in full: what is
+    returned meets the margins."""
     bases: list[dict[str, Any]] = [{}]
     if getattr(config, "observer_input", None) == "commanded":
         bases.append({"observer_input": "realised"})
     for base in bases:
-        for s in FEEDBACK_SCALES:
-            faster = {o for o in OBSERVER_SCALES if o >= s} | {s}
-            for o in [1.0] if name == "px4-pid" else sorted(faster, reverse=True):
-                overrides = base | scaled_overrides(name, s, o, config)
-                try:
-                    report = check(name, with_overrides(config, overrides, name), plant)
-                except ConfigError:
-                    continue
-                if report.ok:
-                    return overrides, report
+        found = _fastest(name, config, plant, base)
+        if found is not None:
+            return found
     return None
 
 
