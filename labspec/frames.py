@@ -15,11 +15,17 @@ A convention is a world rotation ``W`` (NED ← mocap world) and a body rotation
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundctl.control.rotations import quat_conjugate, quat_from_rotation, quat_multiply
+from groundctl.control.rotations import (
+    quat_conjugate,
+    quat_from_rotation,
+    quat_multiply,
+    quat_product_matrices,
+)
 from groundctl.control.types import ConfigError, Vec
 
 WORLDS = {
@@ -39,6 +45,11 @@ BODIES = {
 """``B`` (FRD ← rigid-body local axes) per convention."""
 
 
+def _plain(values: Vec | Sequence[float]) -> Sequence[float]:
+    """An array's values as Python floats (a sequence passes as it is)."""
+    return values.tolist() if isinstance(values, np.ndarray) else values
+
+
 def _rz(yaw: float) -> Vec:
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -56,6 +67,11 @@ class FrameConvention:
     _world: Vec = field(init=False, repr=False, compare=False)
     _q_world: Vec = field(init=False, repr=False, compare=False)
     _q_body: Vec = field(init=False, repr=False, compare=False)
+    _position_map: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False)
+    """``W``'s rows as plain floats."""
+    _attitude_map: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False)
+    """``q_m ↦ q(W) ⊗ q_m ⊗ q(B)⁻¹`` as one 4×4 matrix's rows, plain floats: each frame
+    costs 28 multiply-adds and two arrays, not numpy's per-call overhead on small arrays."""
 
     def __post_init__(self) -> None:
         if self.name not in WORLDS:
@@ -72,13 +88,27 @@ class FrameConvention:
         object.__setattr__(self, "_q_world", quat_from_rotation(world))
         q_body = quat_multiply(align, quat_from_rotation(BODIES[self.name]))
         object.__setattr__(self, "_q_body", q_body)
+        left, _ = quat_product_matrices(self._q_world)
+        _, right = quat_product_matrices(quat_conjugate(q_body))
+        object.__setattr__(self, "_position_map", tuple(map(tuple, world.tolist())))
+        object.__setattr__(self, "_attitude_map", tuple(map(tuple, (left @ right).tolist())))
 
-    def to_ned(self, position: Vec, attitude: Vec) -> tuple[Vec, Vec]:
+    def to_ned(
+        self, position: Vec | Sequence[float], attitude: Vec | Sequence[float]
+    ) -> tuple[Vec, Vec]:
         """Mocap position and ``[w, x, y, z]`` attitude (body → mocap world) → NED, FRD → NED."""
-        p: Vec = self._world @ np.asarray(position, dtype=np.float64)
-        q = quat_multiply(quat_multiply(self._q_world, attitude), quat_conjugate(self._q_body))
-        q = q / np.linalg.norm(q)
-        return p, (-q if q[0] < 0 else q)
+        x, y, z = _plain(position)
+        (n_x, n_y, n_z), (e_x, e_y, e_z), (d_x, d_y, d_z) = self._position_map
+        w, i, j, k = _plain(attitude)
+        w_row, i_row, j_row, k_row = self._attitude_map
+        qw = w_row[0] * w + w_row[1] * i + w_row[2] * j + w_row[3] * k
+        qi = i_row[0] * w + i_row[1] * i + i_row[2] * j + i_row[3] * k
+        qj = j_row[0] * w + j_row[1] * i + j_row[2] * j + j_row[3] * k
+        qk = k_row[0] * w + k_row[1] * i + k_row[2] * j + k_row[3] * k
+        norm = math.hypot(qw, qi, qj, qk) * (-1.0 if qw < 0 else 1.0)
+        p = np.array([n_x * x + n_y * y + n_z * z, e_x * x + e_y * y + e_z * z,
+                      d_x * x + d_y * y + d_z * z])  # fmt: skip
+        return p, np.array([qw / norm, qi / norm, qj / norm, qk / norm])
 
     def from_ned(self, position: Vec, attitude: Vec) -> tuple[Vec, Vec]:
         """The inverse: what this mocap system reports for a NED/FRD pose."""

@@ -201,8 +201,8 @@ def decode_frame(payload: bytes) -> Frame:
         for _ in range(count):
             body_id, x, y, z, qx, qy, qz, qw, error, params = _BODY.unpack_from(payload, offset)
             offset += _BODY.size
-            values = (x, y, z, qx, qy, qz, qw)
-            valid = bool(params & TRACKING_VALID) and all(math.isfinite(v) for v in values)
+            # a sum of float32s is finite exactly when each one is (no overflow in float64)
+            valid = bool(params & TRACKING_VALID) and math.isfinite(x + y + z + qx + qy + qz + qw)
             bodies.append(RigidBodyPose(body_id, (x, y, z), (qx, qy, qz, qw), error, valid))
         for _ in range(5):
             offset = _skip_section(payload, offset)

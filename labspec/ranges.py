@@ -76,11 +76,11 @@ def check(quantity: str, values: Iterable[float] | float, what: str) -> Vec:
 
 def unit_quaternion(q: Iterable[float], what: str) -> Vec:
     """``q`` normalised, if it is finite and its norm obeys the rule."""
-    quat = np.asarray(list(q), dtype=np.float64)
+    quat = np.asarray(q if isinstance(q, np.ndarray) else list(q), dtype=np.float64)
     values = quat.ravel().tolist()
-    if not all(math.isfinite(v) for v in values):
+    norm = math.hypot(*values)
+    if not math.isfinite(norm):  # a NaN or an infinity among them
         raise OutOfRangeError(what, "quaternion norm", math.nan)
-    norm = math.sqrt(sum(v * v for v in values))
     if _first_broken("quaternion norm", [norm]) is not None:
         raise OutOfRangeError(what, "quaternion norm", norm)
     result: Vec = quat / norm
@@ -89,5 +89,10 @@ def unit_quaternion(q: Iterable[float], what: str) -> Vec:
 
 def obeys(quantity: str, values: Iterable[float] | float) -> bool:
     """Whether every one of ``values`` obeys ``quantity``'s rule."""
-    array = np.asarray(values, dtype=np.float64)
-    return _first_broken(quantity, array.ravel().tolist()) is None
+    if isinstance(values, float):  # the fast ways first: every frame's way to the loop
+        listed = [values]
+    elif isinstance(values, np.ndarray):
+        listed = values.ravel().tolist()
+    else:
+        listed = np.asarray(values, dtype=np.float64).ravel().tolist()
+    return _first_broken(quantity, listed) is None

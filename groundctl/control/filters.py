@@ -62,24 +62,39 @@ class VelocityFilter:
         if not (math.isfinite(cutoff_hz) and cutoff_hz > 0.0):
             raise ConfigError(f"velocity cutoff must be > 0 Hz, got {cutoff_hz!r}")
         self.cutoff_hz = cutoff_hz
-        self.last: tuple[float, Vec] | None = None
-        self.velocity = np.zeros(3)
+        self.time_constant = 1.0 / (2 * math.pi * cutoff_hz)
+        # plain floats inside, arrays only out: this runs on every mocap frame's way to
+        # the loop, where numpy's per-call cost on 3-vectors is most of the work
+        self.last: tuple[float, list[float]] | None = None
+        self.estimate = [0.0, 0.0, 0.0]
+
+    @property
+    def velocity(self) -> Vec:
+        """The current estimate (m/s), a new array."""
+        return np.array(self.estimate)
 
     def delay(self, dt: float) -> float:
-        return dt / 2 + 1.0 / (2 * math.pi * self.cutoff_hz)
+        return dt / 2 + self.time_constant
 
     def reset(self) -> None:
         self.last = None
-        self.velocity = np.zeros(3)
+        self.estimate = [0.0, 0.0, 0.0]
 
     def update(self, t: float, position: Vec) -> Vec:
+        """Difference ``position`` at time ``t`` (s) against the last; the new estimate."""
+        x, y, z = now = np.asarray(position, dtype=np.float64).tolist()
         if self.last is not None:
             dt = t - self.last[0]
             if MIN_DT <= dt < 0.5:  # closer samples (a duplicate, a forged stamp): skipped
-                raw = (position - self.last[1]) / dt
-                alpha = dt / (dt + 1.0 / (2 * math.pi * self.cutoff_hz))
-                self.velocity = self.velocity + alpha * (raw - self.velocity)
+                last_x, last_y, last_z = self.last[1]
+                alpha = dt / (dt + self.time_constant)
+                v_x, v_y, v_z = self.estimate
+                self.estimate = [
+                    v_x + alpha * ((x - last_x) / dt - v_x),
+                    v_y + alpha * ((y - last_y) / dt - v_y),
+                    v_z + alpha * ((z - last_z) / dt - v_z),
+                ]
             elif dt >= 0.5:  # a long gap: start over rather than difference across it
-                self.velocity = np.zeros(3)
-        self.last = (t, position.copy())
-        return self.velocity.copy()
+                self.estimate = [0.0, 0.0, 0.0]
+        self.last = (t, now)
+        return np.array(self.estimate)

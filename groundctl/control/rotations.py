@@ -64,6 +64,15 @@ def quat_multiply(a: Vec, b: Vec) -> Vec:
     )
 
 
+def quat_product_matrices(a: Vec) -> tuple[Vec, Vec]:
+    """``(L, R)`` with ``a ⊗ b = L @ b`` and ``b ⊗ a = R @ b``: a fixed rotation composed
+    with every incoming quaternion becomes one 4×4 product."""
+    w, x, y, z = (float(v) for v in a)
+    left = np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
+    right = np.array([[w, -x, -y, -z], [x, w, z, -y], [y, -z, w, x], [z, y, -x, w]])
+    return left, right
+
+
 def quat_conjugate(q: Vec) -> Vec:
     """The inverse rotation of a unit quaternion."""
     return np.array([q[0], -q[1], -q[2], -q[3]])

@@ -8,6 +8,7 @@ spin their phase up over ``ramp`` seconds so velocity starts from zero.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -104,20 +105,24 @@ class Periodic:
     def at(self, t: float) -> Reference:
         t = min(max(t, 0.0), self.duration)
         phi, dphi, ddphi = self._phase(t)
-        r = self.size
+        r, cos, sin = self.size, math.cos(phi), math.sin(phi)
+        # plain floats, three arrays at the end: this runs on every tick
         if self.shape == "circle":  # centred so that phase 0 is the start point
-            p = np.array([r * (math.cos(phi) - 1), r * math.sin(phi), 0.0])
-            dp = np.array([-r * math.sin(phi), r * math.cos(phi), 0.0])
-            ddp = np.array([-r * math.cos(phi), -r * math.sin(phi), 0.0])
+            x, y = r * (cos - 1), r * sin
+            dx, dy = -r * sin, r * cos
+            ddx, ddy = -r * cos, -r * sin
         else:  # Gerono: x = A sin φ, y = (A/2) sin 2φ
-            p = np.array([r * math.sin(phi), r / 2 * math.sin(2 * phi), 0.0])
-            dp = np.array([r * math.cos(phi), r * math.cos(2 * phi), 0.0])
-            ddp = np.array([-r * math.sin(phi), -2 * r * math.sin(2 * phi), 0.0])
-        velocity = dp * dphi
-        acceleration = ddp * dphi**2 + dp * ddphi
-        p[2] = self.climb * t
-        velocity[2] = self.climb
-        return Reference(self.start + p, velocity, acceleration, self.yaw)
+            sin2, cos2 = math.sin(2 * phi), math.cos(2 * phi)
+            x, y = r * sin, r / 2 * sin2
+            dx, dy = r * cos, r * cos2
+            ddx, ddy = -r * sin, -2 * r * sin2
+        north, east, down = self.start.tolist()
+        return Reference(
+            np.array([north + x, east + y, down + self.climb * t]),
+            np.array([dx * dphi, dy * dphi, self.climb]),
+            np.array([ddx * dphi**2 + dx * ddphi, ddy * dphi**2 + dy * ddphi, 0.0]),
+            self.yaw,
+        )
 
     def peak_acceleration(self) -> float:
         """Horizontal acceleration at full rate (m/s²), for feasibility checks."""
@@ -135,16 +140,13 @@ class Trajectory:
         if not segments:
             raise ValueError("a trajectory needs at least one segment")
         self.segments = segments
-        self.starts = np.cumsum([0.0] + [s.duration for s in segments[:-1]])
-        self.duration = float(self.starts[-1] + segments[-1].duration)
+        self.starts: list[float] = np.cumsum([0.0] + [s.duration for s in segments[:-1]]).tolist()
+        self.duration = self.starts[-1] + float(segments[-1].duration)
 
     def at(self, t: float) -> Reference:
-        index = int(np.searchsorted(self.starts, t, side="right")) - 1
-        index = min(max(index, 0), len(self.segments) - 1)
+        index = self.segment_at(t)
         segment = self.segments[index]
-        return segment.at(min(t - float(self.starts[index]), segment.duration))
+        return segment.at(min(t - self.starts[index], segment.duration))
 
     def segment_at(self, t: float) -> int:
-        return min(
-            max(int(np.searchsorted(self.starts, t, side="right")) - 1, 0), len(self.segments) - 1
-        )
+        return min(max(bisect.bisect_right(self.starts, t) - 1, 0), len(self.segments) - 1)

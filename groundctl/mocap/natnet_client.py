@@ -192,10 +192,9 @@ class NatNetSource:
         qx, qy, qz, qw = body.quaternion
         valid = body.tracking_valid
         if valid:  # the tracker refuses, and counts, a pose outside labspec.ranges
-            norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-            if obeys("quaternion norm", norm):  # normalised, any norm would pass the tracker
-                unit = np.array([qw / norm, qx / norm, qy / norm, qz / norm])
-                position, attitude = self.convention.to_ned(np.array(body.position), unit)
+            # to_ned normalises: the rule is checked here, on the norm as it came
+            if obeys("quaternion norm", math.hypot(qw, qx, qy, qz)):
+                position, attitude = self.convention.to_ned(body.position, (qw, qx, qy, qz))
             else:
                 position, attitude = np.array(body.position), np.full(4, np.nan)
         else:

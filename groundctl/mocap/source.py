@@ -20,7 +20,7 @@ import numpy as np
 
 from groundctl.control.filters import VelocityFilter
 from groundctl.control.types import Vec
-from labspec.ranges import OutOfRangeError, check, unit_quaternion
+from labspec.ranges import obeys
 
 
 @dataclass(frozen=True)
@@ -99,12 +99,10 @@ class PoseTracker:
     ) -> PoseSample:
         now = time.monotonic() if received is None else received
         refused = False
-        if valid:
-            try:
-                check("position", position, "mocap")
-                unit_quaternion(attitude, "mocap")
-            except OutOfRangeError:
-                refused, valid = True, False
+        if valid and not (
+            obeys("position", position) and obeys("quaternion norm", math.hypot(*attitude))
+        ):
+            refused, valid = True, False
         with self.lock:
             if frame is not None and self.last_frame is not None and frame > self.last_frame + 1:
                 self.dropouts += frame - self.last_frame - 1
@@ -121,7 +119,7 @@ class PoseTracker:
                     self.refused += 1
                 else:
                     self.lost += 1
-                velocity = self.velocity.velocity.copy()
+                velocity = self.velocity.velocity
             sample = PoseSample(
                 self.body, position, attitude, velocity, valid, now, source_time, latency, frame
             )

@@ -32,10 +32,11 @@ def guard_reason(
     low, high = rate_window or limits.mocap_rate_window
     if pose_rate > 0 and not low <= pose_rate <= high:
         return f"mocap rate {pose_rate:.0f} Hz outside [{low:g}, {high:g}]"
-    north, east, down = (float(v) for v in sample.position)  # plain floats: every tick
+    north, east, down = sample.position.tolist()  # plain floats, no generators: every tick
     fence_low, fence_high = limits.geofence_min, limits.geofence_max
-    inside = zip((north, east, down), fence_low, fence_high, strict=True)
-    if not all(lo <= v <= hi for v, lo, hi in inside):
+    (north_low, east_low, down_low), (north_high, east_high, down_high) = fence_low, fence_high
+    inside = north_low <= north <= north_high and east_low <= east <= east_high
+    if not (inside and down_low <= down <= down_high):
         return (f"geofence: position {plain(sample.position)} outside "
                 f"{plain(np.array(fence_low))}..{plain(np.array(fence_high))}")  # fmt: skip
     altitude = -down
@@ -43,7 +44,7 @@ def guard_reason(
         return f"altitude {altitude:.2f} m above {limits.max_altitude:g}"
     if altitude < limits.min_altitude:
         return f"altitude {altitude:.2f} m below {limits.min_altitude:g}"
-    w, x, y, z = (float(v) for v in sample.attitude)
+    w, x, y, z = sample.attitude.tolist()
     # the body z axis's downward component, cos(roll)·cos(pitch) = 1 − 2(x² + y²)
     cos_tilt = (1.0 - 2.0 * (x * x + y * y)) / (w * w + x * x + y * y + z * z)
     tilt = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))

@@ -9,6 +9,8 @@ from groundctl.control.attitude import AttitudeMCPCCConfig
 from groundctl.control.rotations import (
     euler_from_quat,
     quat_from_euler,
+    quat_multiply,
+    quat_product_matrices,
     rotation_from_quat,
     wrap_angle,
 )
@@ -45,6 +47,14 @@ def test_positive_pitch_tips_the_nose_up_and_thrust_backwards():
     r = rotation_from_quat(quat_from_euler(0.0, math.radians(10), 0.0))
     assert r[2, 0] < 0  # body x has negative down component: nose up
     assert (-r[:, 2])[0] < 0  # thrust points towards −x (south): decelerates northwards
+
+
+def test_quaternion_product_matrices_are_the_hamilton_product():
+    for _ in range(200):
+        a, b = RNG.normal(size=4), RNG.normal(size=4)
+        left, right = quat_product_matrices(a)
+        np.testing.assert_allclose(left @ b, quat_multiply(a, b), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(right @ b, quat_multiply(b, a), rtol=0, atol=1e-12)
 
 
 def test_wrap_angle():

@@ -5,9 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from groundctl.control.rotations import euler_from_quat, quat_from_euler
+from groundctl.control.rotations import (
+    euler_from_quat,
+    quat_conjugate,
+    quat_from_euler,
+    quat_from_rotation,
+    quat_multiply,
+)
 from groundctl.control.types import ConfigError
-from labspec.frames import FrameConvention
+from labspec.frames import BODIES, WORLDS, FrameConvention
 
 
 def axis_angle(axis, angle):
@@ -61,6 +67,28 @@ def test_round_trip_with_yaw_offset_and_body_alignment(name):
     p2, q2 = f.to_ned(p, q)
     np.testing.assert_allclose(p2, [1.0, -2.0, -0.5], atol=1e-12)
     np.testing.assert_allclose(q2, q0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["motive-y-up", "z-up-enu", "z-up-flu", "ned"])
+def test_to_ned_is_the_quaternion_composition_of_the_module_docstring(name):
+    """``p = Rz(ψ0) W p_m``, ``q = q(Rz(ψ0) W) ⊗ q_m ⊗ q(B)⁻¹`` (w ≥ 0, unit), composed
+    here with numpy, against the plain-float map each frame goes through."""
+    rng = np.random.default_rng(5)
+    align = axis_angle([0.3, -1.0, 0.2], 0.4)
+    f = FrameConvention(name, yaw_offset=0.7, body_alignment=tuple(align))
+    yaw = np.array([[math.cos(0.7), -math.sin(0.7), 0], [math.sin(0.7), math.cos(0.7), 0],
+                    [0, 0, 1]])  # fmt: skip
+    world = yaw @ WORLDS[name]
+    body = quat_multiply(align, quat_from_rotation(BODIES[name]))
+    for _ in range(50):
+        position, attitude = rng.normal(size=3) * 3, rng.normal(size=4)
+        expected = quat_multiply(quat_multiply(quat_from_rotation(world), attitude),
+                                 quat_conjugate(body))  # fmt: skip
+        expected /= np.linalg.norm(expected) * np.sign(expected[0])
+        for given in ((position, attitude), (tuple(position), tuple(attitude))):
+            p, q = f.to_ned(*given)
+            np.testing.assert_allclose(p, world @ position, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(q, expected, rtol=0, atol=1e-12)
 
 
 def test_yaw_offset_rotates_the_world_about_down():
