@@ -9,7 +9,7 @@ setpoint plus its internals. The observer inside MCPCC is a swappable part: CFO2
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from groundctl.control.differentiators import HOD2
 from groundctl.control.laws import mcpcc_first_order
@@ -21,11 +21,13 @@ from groundctl.control.thrust import (
     setpoint_from_virtual_control,
 )
 from groundctl.control.types import (
+    AttitudeThrustSetpoint,
     KnownModel,
     OuterLoopInternals,
     OuterLoopOutput,
     OutputLimits,
     Reference,
+    Vec,
     VehicleState,
     vec3,
 )
@@ -42,6 +44,21 @@ class OuterLoopController(Protocol):
 
     def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
         """Advance by ``dt`` seconds and return the setpoint to send with its internals."""
+        ...
+
+
+@runtime_checkable
+class SplitStep(Protocol):
+    """A controller whose :meth:`OuterLoopController.step` is ``command`` then ``settle``:
+    the runtime sends the setpoint in between, so updates that only serve the next tick
+    (an observer's advance) are off the pose → setpoint path."""
+
+    def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+        """This tick's output; the controller's state is not yet advanced."""
+        ...
+
+    def settle(self) -> None:
+        """Finish the step :meth:`command` began."""
         ...
 
 
@@ -88,24 +105,42 @@ class MCPCCPositionController:
         self.observer = observer
         self.b = model.input_gain
         self.f_k = model.known_accel
+        self.unsettled: tuple[float, VehicleState, AttitudeThrustSetpoint, Vec] | None = None
 
     def reset(self, state: VehicleState, reference: Reference) -> None:
+        self.unsettled = None
         v_ref = self.k_p * (reference.position - state.position) + reference.velocity
         self.hod.reset(v_ref)
         self.observer.reset(state.velocity)
 
     def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+        output = self.command(dt, state, reference)
+        self.settle()
+        return output
+
+    def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+        """The first part of :meth:`step`: this tick's setpoint, from the observer's
+        estimate before it advances. The runtime hands it off before :meth:`settle`."""
         v = state.velocity
         v_ref = self.k_p * (reference.position - state.position) + reference.velocity
         _, v_ref_rate = self.hod.step(dt, v_ref)
         f_hat = self.observer.estimate(v)
-        accel = self.k_v * (v_ref - v) + v_ref_rate
-        u = mcpcc_first_order(self.k_v, v_ref - v, v_ref_rate, f_hat, self.f_k, self.b)
+        error = v_ref - v
+        accel = self.k_v * error + v_ref_rate
+        u = mcpcc_first_order(self.k_v, error, v_ref_rate, f_hat, self.f_k, self.b)
         setpoint, applied = setpoint_from_virtual_control(
             u, reference.yaw, self.model, self.config.limits
         )
+        self.unsettled = (dt, state, setpoint, applied)
+        return OuterLoopOutput(setpoint, OuterLoopInternals(f_hat, accel, v_ref, v_ref_rate))
+
+    def settle(self) -> None:
+        """The rest of :meth:`step`: advance the observer on what this tick's
+        :meth:`command` applied (eq. 20–23 / 33), ready for the next one."""
+        assert self.unsettled is not None, "settle() follows command()"
+        dt, state, setpoint, applied = self.unsettled
+        self.unsettled = None
         known = observer_input(
             self.config.observer_input, self.model, setpoint, applied, state.regulated_attitude
         )
-        self.observer.advance(dt, v, known + self.f_k)
-        return OuterLoopOutput(setpoint, OuterLoopInternals(f_hat, accel, v_ref, v_ref_rate))
+        self.observer.advance(dt, state.velocity, known + self.f_k)

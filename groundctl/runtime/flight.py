@@ -26,6 +26,7 @@ from groundctl.control import stability
 from groundctl.control.attitude_loop import AttitudeLoopModel
 from groundctl.control.baselines.px4_pid import px4_in_air
 from groundctl.control.filters import VelocityFilter
+from groundctl.control.outer import SplitStep
 from groundctl.control.poles import euler_step_bound
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.rotations import euler_from_quat
@@ -238,6 +239,8 @@ async def fly(
         rate = pose_rate
     dt = 1.0 / rate
     controller = None if onboard else make_controller(name, model, dt, config)
+    # a controller whose observer can advance after the setpoint is handed off
+    split = controller if isinstance(controller, SplitStep) else None
     step_bounds = (STEP_BOUNDS[0] * dt, STEP_BOUNDS[1] * dt)
     if controller is not None:
         step_bounds = (step_bounds[0], min(step_bounds[1], 0.9 * euler_step_bound(controller)))
@@ -416,8 +419,12 @@ async def fly(
             own = link.regulated_attitude(now)
             state = VehicleState(sample.position, sample.velocity, sample.attitude, own)
             tick = time.perf_counter_ns()
-            out = controller.step(step, state, reference)
-            step_us = (time.perf_counter_ns() - tick) / 1e3
+            out = (
+                split.command(step, state, reference)
+                if split is not None
+                else controller.step(step, state, reference)
+            )
+            step_ns = time.perf_counter_ns() - tick
             sp = out.setpoint
             if opts.excitation is not None:
                 d_roll, d_pitch, d_thrust = opts.excitation(t)
@@ -427,6 +434,11 @@ async def fly(
                 )
             handoff = time.monotonic()
             link.send_attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust)
+            if split is not None:
+                tick = time.perf_counter_ns()
+                split.settle()
+                step_ns += time.perf_counter_ns() - tick
+            step_us = step_ns / 1e3
             stats = source.stats()
             witness_row(t, now, reference)
             rows.write(_tick_row(t, now, sample, stats.rate_hz, reference, out, late, step_us, 0,
