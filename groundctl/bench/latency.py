@@ -5,7 +5,9 @@
   its round trip: the one-way cost of a datagram between two processes here), MAVSDK's own
   ``set_attitude`` (the hand-off's cost, on a connected sim-bridge), and a 100 Hz
   deadline loop with nothing else running, both on asyncio's own timer and on
-  :class:`~groundctl.runtime.timing.DeadlineTimer`.
+  :class:`~groundctl.runtime.timing.DeadlineTimer`; and the ground side's own work for
+  one pose, in-process, back to back and each after a pose period asleep (what this
+  machine's caches make of code that last ran a period ago).
 - Flights: ``missions/circle.toml`` on sim-bridge, once ticking on mocap and once at the
   mission's fixed rate, with their mocap → setpoint and setpoint → vehicle percentiles,
   loop lateness, overruns and tracking error, from each flight's own metrics.
@@ -40,6 +42,10 @@ while True:
         break
     sock.sendto(data, address)
 """
+
+
+POSE_PERIOD = 1.0 / 120.0
+"""s between poses of the loopback mocap stream (120 Hz)."""
 
 
 @dataclass(frozen=True)
@@ -124,6 +130,42 @@ async def set_attitude_cost(count: int = 2000) -> Percentiles:
             return Percentiles.of(costs)
 
 
+def pose_work(period: float, asleep: bool, count: int = 600) -> Percentiles:
+    """The ground side's own work for one pose, in-process, on the circle: frame map,
+    tracker, guard, reference and cfo-mcpcc's step, run back to back or each after
+    sleeping one pose ``period`` (as in flight). On a VM the second is several times the
+    first: code that last ran a period ago runs from cold caches, so the machine, not
+    the work, sets most of mocap → setpoint."""
+    from groundctl.bench.design_model import STANDARD_VEHICLE
+    from groundctl.control.registry import make_controller
+    from groundctl.control.types import VehicleState
+    from groundctl.mission.schema import load_mission
+    from groundctl.mocap.source import PoseTracker
+    from groundctl.runtime.guard import guard_reason
+    from labspec.frames import FrameConvention
+
+    mission = load_mission(Path(__file__).resolve().parents[2] / "missions" / "circle.toml")
+    trajectory = mission.trajectory()
+    convention, tracker = FrameConvention("motive-y-up"), PoseTracker("circle")
+    controller = make_controller("cfo-mcpcc", STANDARD_VEHICLE, period)
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    costs = []
+    for n in range(count + 50):
+        t = n * period
+        position, attitude = convention.from_ned(trajectory.at(t).position, level)
+        if asleep:
+            time.sleep(period)
+        start = time.perf_counter()
+        p, q = convention.to_ned(position, attitude)
+        sample = tracker.add(p, q, True, time.monotonic(), t)
+        guard_reason(mission.guard, sample, time.monotonic(), 0.0, 1.0 / period)
+        state = VehicleState(sample.position, sample.velocity, sample.attitude, sample.attitude)
+        controller.step(period, state, trajectory.at(t))
+        if n >= 50:
+            costs.append(time.perf_counter() - start)
+    return Percentiles.of(costs)
+
+
 @dataclass(frozen=True)
 class LatencyFlight:
     tick: str
@@ -162,6 +204,8 @@ class LatencyReport:
     set_attitude: Percentiles
     asyncio_deadlines: Percentiles
     precise_deadlines: Percentiles
+    pose_work_warm: Percentiles
+    pose_work_asleep: Percentiles
     flights: list[LatencyFlight]
 
 
@@ -171,9 +215,10 @@ def measure_latency(idle_seconds: float = 10.0) -> LatencyReport:
     coarse = asyncio.run(deadline_lateness(idle_seconds, precise=False))
     precise = asyncio.run(deadline_lateness(idle_seconds, precise=True))
     handoff = asyncio.run(set_attitude_cost())
+    warm, asleep = pose_work(POSE_PERIOD, False), pose_work(POSE_PERIOD, True)
     with tempfile.TemporaryDirectory() as folder:
         flights = [fly_circle(tick, Path(folder)) for tick in ("mocap", "fixed")]
-    return LatencyReport(udp, handoff, coarse, precise, flights)
+    return LatencyReport(udp, handoff, coarse, precise, warm, asleep, flights)
 
 
 def format_latency(report: LatencyReport) -> str:
@@ -188,6 +233,11 @@ def format_latency(report: LatencyReport) -> str:
         row("MAVSDK set_attitude (the hand-off)", report.set_attitude),
         row("100 Hz deadlines, asyncio.sleep, idle: lateness", report.asyncio_deadlines),
         row("100 Hz deadlines, DeadlineTimer, idle: lateness", report.precise_deadlines),
+        row(
+            "a pose's work in-process (map, tracker, guard, reference, step), back to back",
+            report.pose_work_warm,
+        ),
+        row("the same, each after a pose period (8.3 ms) asleep", report.pose_work_asleep),
         "",
         "Loopback circle flights (`missions/circle.toml`, cfo-mcpcc, sim-bridge, `--sim`)\n",
         "| tick | mocap → setpoint p50 / p99 ms | setpoint → vehicle p50 / p99 ms | "
