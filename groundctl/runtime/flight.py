@@ -34,6 +34,7 @@ from groundctl.control.types import (
     AttitudeThrustSetpoint,
     ConfigError,
     KnownModel,
+    OuterLoopOutput,
     Reference,
     Vec,
     VehicleState,
@@ -43,7 +44,7 @@ from groundctl.link.vehicle import TELEMETRY_COLUMNS, TelemetrySnapshot, Vehicle
 from groundctl.logs.metrics import flight_metrics, tracking_metrics
 from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
 from groundctl.mission.schema import Mission
-from groundctl.mocap.source import MocapSource, PoseSample
+from groundctl.mocap.source import MocapSource, MocapStats, PoseSample
 from groundctl.runtime.guard import guard_reason
 from groundctl.runtime.timing import DeadlineTimer, PoseWakeup
 
@@ -336,36 +337,123 @@ async def fly(
         streaming = True
         schedule = list(mission.disturbances) if opts.apply_disturbances else []
         changes: list[asyncio.Future[None]] = []
-        if on_mocap:
-            wakeup = PoseWakeup(asyncio.get_running_loop())
-            unsubscribe = source.on_pose(wakeup)
-        tell(f"loop: {'a tick per new pose' if on_mocap else f'{rate:g} Hz deadlines'}; "
-             f"receipts from the vehicle: {'yes' if receipts is not None else 'none'}")  # fmt: skip
         began = time.monotonic()
         deadline = began
         caught_up = 0
         previous_stamp: float | None = None
         stepped_on: PoseSample | None = None
         stats = source.stats()
+        handed_off: _HandedOff | None = None
+        failed: list[BaseException] = []
+
+        def pose_step(sample: PoseSample) -> float:
+            """The controller's step on a new pose: its interval on the source's clock
+            (bounded); once per pose."""
+            nonlocal previous_stamp, stepped_on
+            stepped_on = sample
+            stamp = sample.source_time if sample.source_time is not None else sample.received
+            step = dt
+            if previous_stamp is not None:
+                step = min(max(stamp - previous_stamp, step_bounds[0]), step_bounds[1])
+            previous_stamp = stamp
+            return step
+
+        def hand_off(t: float, now: float, late: float, sample: PoseSample,
+                     reference: Reference, step: float) -> _HandedOff:  # fmt: skip
+            """The controller's setpoint for ``sample``, handed to MAVSDK."""
+            assert controller is not None
+            if hasattr(controller, "in_air"):  # PX4-PID's hover-thrust estimator gate
+                controller.in_air = px4_in_air(t, sample.position)
+            own = link.regulated_attitude(now)
+            state = VehicleState(sample.position, sample.velocity, sample.attitude, own)
+            tick = time.perf_counter_ns()
+            out = (
+                split.command(step, state, reference)
+                if split is not None
+                else controller.step(step, state, reference)
+            )
+            step_ns = time.perf_counter_ns() - tick
+            sp = out.setpoint
+            if opts.excitation is not None:
+                d_roll, d_pitch, d_thrust = opts.excitation(t)
+                thrust = min(max(sp.thrust + d_thrust, 0.0), 1.0)
+                sp = dataclasses.replace(
+                    sp, roll=sp.roll + d_roll, pitch=sp.pitch + d_pitch, thrust=thrust
+                )
+            handoff = time.monotonic()
+            link.send_attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust)
+            return _HandedOff(t, now, late, sample, reference, step, own, out, sp, step_ns,
+                              handoff)  # fmt: skip
+
+        def after_hand_off(done: _HandedOff) -> MocapStats:
+            """The rest of a tick, off the pose → setpoint path: the controller's settle,
+            the log row, the progress line; the pose statistics the next tick's guard uses."""
+            if split is not None:
+                tick = time.perf_counter_ns()
+                split.settle()
+                done.step_ns += time.perf_counter_ns() - tick
+            now_stats = source.stats()
+            witness_row(done.t, done.now, done.reference)
+            rows.write(_tick_row(done.t, done.now, done.sample, now_stats.rate_hz, done.reference,
+                                 done.out, done.late, done.step_ns / 1e3, 0, done.sp, done.own,
+                                 done.step, done.handoff), done.sp)  # fmt: skip
+            if progress is not None:
+                progress(TickRecord(done.t, trajectory.duration, done.sample, done.reference,
+                                    now_stats.rate_hz, done.out, done.late, done.step))  # fmt: skip
+            return now_stats
+
+        def on_new_pose(sample: PoseSample) -> None:
+            """A tick on mocap, up to the hand-off, in the pose's own callback (no wait for
+            the flight task to wake): only an ordinary tick; a pose that ends the flight,
+            trips the guard or brings a disturbance is left to the task's full tick."""
+            nonlocal handed_off
+            if handed_off is not None or failed or sample is stepped_on:
+                return
+            try:
+                now = time.monotonic()
+                t = max(0.0, sample.received - began)
+                late = now - sample.received
+                ordinary = not (
+                    t > trajectory.duration
+                    or controls.kill.is_set()
+                    or controls.abort.is_set()
+                    or (schedule and schedule[0].at <= t)
+                )
+                tick_late = late if t > 1.0 else 0.0
+                if not ordinary or guard_reason(guard, sample, now, tick_late, stats.rate_hz,
+                                                link.link_age(now), rate_window):  # fmt: skip
+                    return
+                reference = trajectory.at(t)
+                handed_off = hand_off(t, now, late, sample, reference, pose_step(sample))
+            except Exception as err:  # raised in the flight task, as if it had ticked
+                failed.append(err)
+
+        if on_mocap:
+            wakeup = PoseWakeup(
+                asyncio.get_running_loop(), on_pose=None if controller is None else on_new_pose
+            )
+            unsubscribe = source.on_pose(wakeup)
+        tell(f"loop: {'a tick per new pose' if on_mocap else f'{rate:g} Hz deadlines'}; "
+             f"receipts from the vehicle: {'yes' if receipts is not None else 'none'}")  # fmt: skip
         while True:
             step = dt
             fresh = True
             if on_mocap:
                 fresh = await wakeup.wait(POSE_WAIT * dt)
+                if failed:
+                    raise failed[0]
                 now = time.monotonic()
                 sample = source.latest()
+                if handed_off is not None:  # ticked in the pose's callback: log it
+                    done, handed_off = handed_off, None
+                    stats = after_hand_off(done)
+                    continue
                 # a pose that came while the last tick ran leaves the wake-up set, and
                 # the last tick may already have stepped on it: once per pose
                 if fresh and sample is not None and sample is not stepped_on:
-                    stepped_on = sample
                     t = max(0.0, sample.received - began)  # the pose's own arrival
                     late = now - sample.received  # how long it waited for us
-                    stamp = (
-                        sample.source_time if sample.source_time is not None else sample.received
-                    )
-                    if previous_stamp is not None:
-                        step = min(max(stamp - previous_stamp, step_bounds[0]), step_bounds[1])
-                    previous_stamp = stamp
+                    step = pose_step(sample)
                 else:  # no new pose for POSE_WAIT intervals: the guard looks at its age
                     fresh, t, late = False, now - began, 0.0
             else:
@@ -414,38 +502,7 @@ async def fly(
                 deadline += dt
                 await timer.sleep_until(deadline)
                 continue
-            if hasattr(controller, "in_air"):  # PX4-PID's hover-thrust estimator gate
-                controller.in_air = px4_in_air(t, sample.position)
-            own = link.regulated_attitude(now)
-            state = VehicleState(sample.position, sample.velocity, sample.attitude, own)
-            tick = time.perf_counter_ns()
-            out = (
-                split.command(step, state, reference)
-                if split is not None
-                else controller.step(step, state, reference)
-            )
-            step_ns = time.perf_counter_ns() - tick
-            sp = out.setpoint
-            if opts.excitation is not None:
-                d_roll, d_pitch, d_thrust = opts.excitation(t)
-                thrust = min(max(sp.thrust + d_thrust, 0.0), 1.0)
-                sp = dataclasses.replace(
-                    sp, roll=sp.roll + d_roll, pitch=sp.pitch + d_pitch, thrust=thrust
-                )
-            handoff = time.monotonic()
-            link.send_attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust)
-            if split is not None:
-                tick = time.perf_counter_ns()
-                split.settle()
-                step_ns += time.perf_counter_ns() - tick
-            step_us = step_ns / 1e3
-            stats = source.stats()
-            witness_row(t, now, reference)
-            rows.write(_tick_row(t, now, sample, stats.rate_hz, reference, out, late, step_us, 0,
-                                 sp, own, step, handoff), sp)  # fmt: skip
-            if progress is not None:
-                progress(TickRecord(t, trajectory.duration, sample, reference, stats.rate_hz,
-                                    out, late, step))  # fmt: skip
+            stats = after_hand_off(hand_off(t, now, late, sample, reference, step))
             if on_mocap:
                 continue
             deadline += dt
@@ -577,6 +634,23 @@ def _tick_row(
             *map(float, reference.acceleration), *map(float, error),
             *internals, *setpoint, late, step_us, tripped, own_roll, own_pitch, latency,
             float(step_dt), _clock(sample.received), _clock(handoff)]  # fmt: skip
+
+
+@dataclass
+class _HandedOff:
+    """A tick up to its setpoint's hand-off; the rest (settle, log, progress) follows."""
+
+    t: float
+    now: float
+    late: float
+    sample: PoseSample
+    reference: Reference
+    step: float
+    own: Vec | None
+    out: OuterLoopOutput
+    sp: AttitudeThrustSetpoint
+    step_ns: int
+    handoff: float
 
 
 class TickRows:

@@ -15,6 +15,7 @@ import asyncio
 import contextlib
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from groundctl.mocap.source import PoseSample
@@ -97,10 +98,20 @@ class DeadlineTimer:
 
 class PoseWakeup:
     """Called by the pose source for every sample; :meth:`wait` returns as soon as a
-    valid one has arrived since the last call (True), or after ``timeout`` (False)."""
+    valid one has arrived since the last call (True), or after ``timeout`` (False).
 
-    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+    ``on_pose`` runs on the loop's thread for a valid pose that finds :meth:`wait`
+    waiting, before the waiter wakes: the tick's work up to its hand-off, without the
+    hop to the waiting task. A pose that comes while the last is still handled only
+    leaves the wake-up set."""
+
+    def __init__(
+        self,
+        loop: asyncio.AbstractEventLoop,
+        on_pose: Callable[[PoseSample], None] | None = None,
+    ) -> None:
         self.loop = loop
+        self.on_pose = on_pose
         self.owner = threading.get_ident()
         self.arrived = False
         self.waiter: asyncio.Future[bool] | None = None
@@ -109,13 +120,15 @@ class PoseWakeup:
         if not sample.valid:
             return
         if threading.get_ident() == self.owner:
-            self._arrive()
+            self._arrive(sample)
         else:  # libmotioncapture's thread
             with contextlib.suppress(RuntimeError):  # a closed loop
-                self.loop.call_soon_threadsafe(self._arrive)
+                self.loop.call_soon_threadsafe(self._arrive, sample)
 
-    def _arrive(self) -> None:
+    def _arrive(self, sample: PoseSample) -> None:
         if self.waiter is not None and not self.waiter.done():
+            if self.on_pose is not None:
+                self.on_pose(sample)
             self.waiter.set_result(True)
         else:
             self.arrived = True

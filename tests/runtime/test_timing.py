@@ -82,6 +82,38 @@ def test_the_wakeup_answers_valid_poses_from_the_loop_and_from_another_thread() 
     assert asyncio.run(scenario()) == (False, True, True, False)
 
 
+def test_the_pose_hook_runs_before_the_waiter_wakes_and_only_when_it_waits() -> None:
+    """The tick on mocap hands its setpoint off in ``on_pose``, inside the pose's own
+    callback: it must run before the waiting task resumes, on the loop's thread, and not
+    for a pose that finds the last one still being handled (the task steps on that)."""
+
+    async def scenario() -> tuple[list[tuple[str, bool]], bool, bool, bool]:
+        seen: list[tuple[str, bool]] = []
+        owner = threading.get_ident()
+
+        def on_pose(sample: PoseSample) -> None:
+            seen.append(("hook", threading.get_ident() == owner))
+
+        wakeup = PoseWakeup(asyncio.get_running_loop(), on_pose)
+        tracker = PoseTracker("v")
+        tracker.subscribe(wakeup)
+        tracker.add(np.zeros(3), np.array([1.0, 0, 0, 0]), True)  # nobody waits: no hook
+        waited = await wakeup.wait(0.02)
+        seen.append(("task", True))
+        threading.Timer(
+            0.01, lambda: tracker.add(np.zeros(3), np.array([1.0, 0, 0, 0]), True)
+        ).start()
+        from_thread = await wakeup.wait(1.0)
+        seen.append(("task", True))
+        wakeup(pose(valid=False))
+        occluded = await wakeup.wait(0.02)
+        return seen, waited, from_thread, occluded
+
+    seen, waited, from_thread, occluded = asyncio.run(scenario())
+    assert (waited, from_thread, occluded) == (True, True, False)
+    assert seen == [("task", True), ("hook", True), ("task", True)]
+
+
 @pytest.mark.parametrize(
     ("requested", "source", "onboard", "controller_hz", "pose_hz", "mode", "why"),
     [
