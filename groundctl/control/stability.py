@@ -379,13 +379,12 @@ def _meeting(name: str, config: Any, plant: Plant) -> StabilityReport | None:
     """:func:`check`'s report if ``config`` is valid and meets the margins on every axis;
     ``None`` at the first axis that misses (a search need not measure the rest). The
     vertical axis goes first: its fast crossover is judged on the short record, where the
-    horizontal's slow one often needs the long record too, five times the work."""
+    horizontal's slow one often needs the long record too, five times the work. A
+    config :func:`check` cannot fly (e.g. past its Euler bound at this rate) raises
+    :class:`ConfigError`."""
     measured: dict[str, AxisMargins] = {}
     for axis in sorted(AXES, key=lambda a: a != "vertical"):
-        try:
-            report = check(name, config, plant, [axis])
-        except ConfigError:
-            return None
+        report = check(name, config, plant, [axis])
         if not report.ok:
             return None
         measured[axis] = report.axes[0]
@@ -401,10 +400,9 @@ def _fastest(
     def meeting(s: float, o: float) -> tuple[dict[str, Any], StabilityReport] | None:
         overrides = base | scaled_overrides(name, s, o, config)
         try:
-            candidate = with_overrides(config, overrides, name)
-        except ConfigError:
+            report = _meeting(name, with_overrides(config, overrides, name), plant)
+        except ConfigError:  # gains that are not valid, or cannot run at this rate
             return None
-        report = _meeting(name, candidate, plant)
         return None if report is None else (overrides, report)
 
     def observer_floor(s: float) -> float:
