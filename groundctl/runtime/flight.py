@@ -344,7 +344,12 @@ async def fly(
         stepped_on: PoseSample | None = None
         stats = source.stats()
         handed_off: _HandedOff | None = None
-        failed: list[BaseException] = []
+        failure: Exception | None = None
+
+        def tripped(sample: PoseSample | None, now: float, t: float, late: float) -> str | None:
+            """The guard's verdict on this tick (lateness counts after the first second)."""
+            return guard_reason(guard, sample, now, late if t > 1.0 else 0.0, stats.rate_hz,
+                                link.link_age(now), rate_window)  # fmt: skip
 
         def pose_step(sample: PoseSample) -> float:
             """The controller's step on a new pose: its interval on the source's clock
@@ -406,8 +411,8 @@ async def fly(
             """A tick on mocap, up to the hand-off, in the pose's own callback (no wait for
             the flight task to wake): only an ordinary tick; a pose that ends the flight,
             trips the guard or brings a disturbance is left to the task's full tick."""
-            nonlocal handed_off
-            if handed_off is not None or failed or sample is stepped_on:
+            nonlocal handed_off, failure
+            if handed_off is not None or failure is not None or sample is stepped_on:
                 return
             try:
                 now = time.monotonic()
@@ -419,14 +424,12 @@ async def fly(
                     or controls.abort.is_set()
                     or (schedule and schedule[0].at <= t)
                 )
-                tick_late = late if t > 1.0 else 0.0
-                if not ordinary or guard_reason(guard, sample, now, tick_late, stats.rate_hz,
-                                                link.link_age(now), rate_window):  # fmt: skip
+                if not ordinary or tripped(sample, now, t, late):
                     return
                 reference = trajectory.at(t)
                 handed_off = hand_off(t, now, late, sample, reference, pose_step(sample))
             except Exception as err:  # raised in the flight task, as if it had ticked
-                failed.append(err)
+                failure = err
 
         if on_mocap:
             wakeup = PoseWakeup(
@@ -440,8 +443,8 @@ async def fly(
             fresh = True
             if on_mocap:
                 fresh = await wakeup.wait(POSE_WAIT * dt)
-                if failed:
-                    raise failed[0]
+                if failure is not None:
+                    raise failure
                 now = time.monotonic()
                 sample = source.latest()
                 if handed_off is not None:  # ticked in the pose's callback: log it
@@ -474,9 +477,7 @@ async def fly(
                 change = schedule.pop(0)
                 tell(f"disturbance at {change.at:g} s: {change.summary}")
                 changes.append(asyncio.ensure_future(_set_params(link, change.params)))
-            link_age = link.link_age(now)  # the pose rate is the last tick's: off the path
-            reason = guard_reason(guard, sample, now, late if t > 1.0 else 0.0, stats.rate_hz,
-                                  link_age, rate_window)  # fmt: skip
+            reason = tripped(sample, now, t, late)  # on the last tick's pose rate: off the path
             reference: Reference = trajectory.at(t)
             if reason is not None:
                 witness_row(t, now, reference)
