@@ -286,7 +286,7 @@ def _setup(args: argparse.Namespace) -> Any:
         sim=args.sim, connect_url=args.connect, mocap_url=args.mocap,
         log_root=Path(args.log_dir), position_source=args.position_source, inner=args.inner,
         sim_vehicle=args.vehicle, force=getattr(args, "force", False),
-        tick=getattr(args, "tick", "auto"),
+        tick=getattr(args, "tick", "auto"), rehearse=not getattr(args, "no_rehearsal", False),
         vehicle_model=load_vehicle_model(args.model) if args.model else None,
     )  # fmt: skip
 
@@ -629,6 +629,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the controller on every new pose as it is decoded (mocap), or at the "
         "mission's rate on precise deadlines (fixed); auto: mocap where mocap is the pose "
         "source and the controller's rate is not above the pose rate",
+    )  # fmt: skip
+    fly.add_argument(
+        "--no-rehearsal", action="store_true",
+        help="ticking on mocap, do not go over the next pose's path on copies just before it "
+        "is due (that keeps it in the caches: mocap → setpoint is shorter on a VM)",
     )  # fmt: skip
     fly.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
     fly.add_argument(

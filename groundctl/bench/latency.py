@@ -181,17 +181,19 @@ class LatencyFlight:
     ticks: int
 
 
-def fly_circle(tick: str, log_root: Path) -> LatencyFlight:
-    """``missions/circle.toml`` with cfo-mcpcc on a loopback sim-bridge."""
+def fly_circle(tick: str, log_root: Path, rehearse: bool = True) -> LatencyFlight:
+    """``missions/circle.toml`` with cfo-mcpcc on a loopback sim-bridge (on mocap ticks,
+    with or without the next pose's rehearsal)."""
     from groundctl.mission.schema import load_mission
     from groundctl.runtime.session import FlightSetup, fly_command
 
     mission = load_mission(Path(__file__).resolve().parents[2] / "missions" / "circle.toml")
-    setup = FlightSetup(sim=True, log_root=log_root, tick=tick)
+    setup = FlightSetup(sim=True, log_root=log_root, tick=tick, rehearse=rehearse)
     (result,) = fly_command(mission, setup, ["cfo-mcpcc"], out=io.StringIO())
     m: dict[str, Any] = result.metrics
+    label = tick if tick == "fixed" or rehearse else f"{tick}, no rehearsal"
     return LatencyFlight(
-        tick, result.completed, m["rmse_m"], m["mocap_to_setpoint_p50_ms"],
+        label, result.completed, m["rmse_m"], m["mocap_to_setpoint_p50_ms"],
         m["mocap_to_setpoint_p99_ms"], m["setpoint_to_vehicle_p50_ms"],
         m["setpoint_to_vehicle_p99_ms"], m["loop_late_p50_ms"], m["loop_late_p99_ms"],
         m["loop_overruns"], m["ticks"],
@@ -217,7 +219,10 @@ def measure_latency(idle_seconds: float = 10.0) -> LatencyReport:
     handoff = asyncio.run(set_attitude_cost())
     warm, asleep = pose_work(POSE_PERIOD, False), pose_work(POSE_PERIOD, True)
     with tempfile.TemporaryDirectory() as folder:
-        flights = [fly_circle(tick, Path(folder)) for tick in ("mocap", "fixed")]
+        flights = [
+            fly_circle(tick, Path(folder), rehearse)
+            for tick, rehearse in (("mocap", True), ("mocap", False), ("fixed", True))
+        ]
     return LatencyReport(udp, handoff, coarse, precise, warm, asleep, flights)
 
 
@@ -254,6 +259,8 @@ def format_latency(report: LatencyReport) -> str:
     lines.append(
         "\nOn mocap ticks, lateness is a pose's wait from its arrival to its tick; at a "
         "fixed rate, a tick's from its deadline (and mocap → setpoint includes the pose's "
-        "wait for the next tick)."
+        "wait for the next tick). A rehearsal goes over the next pose's path on copies "
+        "just before it is due, so the pose finds it in the caches "
+        "(`groundctl.runtime.timing.Rehearsal`; `groundctl fly --no-rehearsal`)."
     )
     return "\n".join(lines)

@@ -390,5 +390,8 @@ class TelemetryPoseSource:
         """Not offered: the control loop ticks on its own timer with this source."""
         raise ConfigError("ticking on new poses needs a mocap pose source (--tick fixed)")
 
+    def rehearse(self) -> None:
+        """Nothing: poses come from MAVSDK's telemetry, decoded on its own thread."""
+
     async def stop(self) -> None:
         return None

@@ -11,6 +11,7 @@ at 20 Hz for as long as the process lives).
 from __future__ import annotations
 
 import asyncio
+import copy
 import dataclasses
 import json
 import math
@@ -46,7 +47,7 @@ from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
 from groundctl.mission.schema import Mission
 from groundctl.mocap.source import MocapSource, MocapStats, PoseSample
 from groundctl.runtime.guard import guard_reason
-from groundctl.runtime.timing import DeadlineTimer, PoseWakeup
+from groundctl.runtime.timing import DeadlineTimer, PoseWakeup, Rehearsal
 
 ONBOARD = "px4-position"
 """Not a groundctl controller: the mission's reference streamed as position + velocity
@@ -169,6 +170,9 @@ class FlightOptions:
     receipts_port: int | None = None
     """Loopback UDP port on which sim-bridge reports when each setpoint arrived
     (``--sim``): the setpoint → vehicle latency in ticks.csv."""
+    rehearse: bool = True
+    """Ticking on mocap, go over the next pose's path on copies just before it is due,
+    so it runs from warm caches (:class:`groundctl.runtime.timing.Rehearsal`)."""
 
     def __post_init__(self) -> None:
         if self.position_source not in ("mocap", "telemetry"):
@@ -301,6 +305,7 @@ async def fly(
     receipts = None if opts.receipts_port is None else ReceiptListener(opts.receipts_port)
     rows = TickRows(log)
     unsubscribe: Callable[[], None] = _nothing
+    rehearsal: Rehearsal | None = None
     try:
         if receipts is not None:
             try:
@@ -412,6 +417,8 @@ async def fly(
             the flight task to wake): only an ordinary tick; a pose that ends the flight,
             trips the guard or brings a disturbance is left to the task's full tick."""
             nonlocal handed_off, failure
+            if rehearsal is not None:
+                rehearsal.cancel()
             if handed_off is not None or failure is not None or sample is stepped_on:
                 return
             try:
@@ -431,11 +438,43 @@ async def fly(
             except Exception as err:  # raised in the flight task, as if it had ticked
                 failure = err
 
+        # what rehearses (its outputs go nowhere); a copy: the real one's state is untouched
+        understudy = copy.deepcopy(controller) if on_mocap and opts.rehearse else None
+        rehearsed: _HandedOff | None = None
+
+        def rehearse() -> None:
+            """The next pose's path, on the last tick's pose: the source's decode and
+            frame map, the guard, the reference and the controller, all on copies."""
+            assert rehearsed is not None
+            source.rehearse()
+            now, done = time.monotonic(), rehearsed
+            tripped(done.sample, now, done.t, 0.0)
+            reference = trajectory.at(min(done.t + done.step, trajectory.duration))
+            state = VehicleState(done.sample.position, done.sample.velocity,
+                                 done.sample.attitude, link.regulated_attitude(now))  # fmt: skip
+            if isinstance(understudy, SplitStep):
+                understudy.command(done.step, state, reference)
+                understudy.settle()
+            elif understudy is not None:
+                understudy.step(done.step, state, reference)
+
+        def after_mocap_tick(done: _HandedOff) -> MocapStats:
+            """After a tick on mocap: the rest of it, then the next pose's rehearsal."""
+            nonlocal rehearsed
+            now_stats = after_hand_off(done)
+            if rehearsal is not None and now_stats.rate_hz > 0:
+                rehearsed = done
+                rehearsal.after_pose(done.sample.received, 1.0 / now_stats.rate_hz)
+            return now_stats
+
         if on_mocap:
             wakeup = PoseWakeup(
                 asyncio.get_running_loop(), on_pose=None if controller is None else on_new_pose
             )
             unsubscribe = source.on_pose(wakeup)
+            if controller is not None and opts.rehearse:
+                rehearsal = Rehearsal(asyncio.get_running_loop(), rehearse,
+                                      lambda err: tell(f"rehearsals stopped: {err!r}"))  # fmt: skip
         tell(f"loop: {'a tick per new pose' if on_mocap else f'{rate:g} Hz deadlines'}; "
              f"receipts from the vehicle: {'yes' if receipts is not None else 'none'}")  # fmt: skip
         while True:
@@ -449,7 +488,7 @@ async def fly(
                 sample = source.latest()
                 if handed_off is not None:  # ticked in the pose's callback: log it
                     done, handed_off = handed_off, None
-                    stats = after_hand_off(done)
+                    stats = after_mocap_tick(done)
                     continue
                 # a pose that came while the last tick ran leaves the wake-up set, and
                 # the last tick may already have stepped on it: once per pose
@@ -503,9 +542,10 @@ async def fly(
                 deadline += dt
                 await timer.sleep_until(deadline)
                 continue
-            stats = after_hand_off(hand_off(t, now, late, sample, reference, step))
             if on_mocap:
+                stats = after_mocap_tick(hand_off(t, now, late, sample, reference, step))
                 continue
+            stats = after_hand_off(hand_off(t, now, late, sample, reference, step))
             deadline += dt
             behind = time.monotonic() - deadline
             if behind > 0:
@@ -548,6 +588,7 @@ async def fly(
             witness_csv.close()
             metrics |= _witness_metrics(log.folder / "witness.csv", window)
         metrics["observer_input"] = getattr(config, "observer_input", "none")
+        metrics["rehearsals"] = 0 if rehearsal is None else rehearsal.count
         log.write_json("metrics.json", metrics)
         try:
             from groundctl.logs.plots import plot_flight
@@ -567,6 +608,8 @@ async def fly(
             except BaseException:  # the link may be gone; nothing else to do
                 tell("offboard stop failed after an error")
         unsubscribe()
+        if rehearsal is not None:
+            rehearsal.cancel()
         timer.close()
         rows.flush()
         if receipts is not None:

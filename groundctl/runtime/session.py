@@ -309,6 +309,8 @@ class FlightSetup:
     force: bool = False
     tick: str = "auto"
     """How the control loop is driven (:attr:`FlightOptions.tick`)."""
+    rehearse: bool = True
+    """:attr:`FlightOptions.rehearse`."""
 
 
 def known_vehicle(mission: Mission, setup: FlightSetup) -> tuple[KnownModel, VehicleModel | None]:
@@ -357,7 +359,7 @@ def fly_command(
             options = FlightOptions(
                 name, setup.position_source, apply_disturbances=setup.sim,
                 excitation=excitation, attitude_loop=loop_model, force=setup.force,
-                tick=setup.tick, receipts_port=receipts,
+                tick=setup.tick, receipts_port=receipts, rehearse=setup.rehearse,
             )  # fmt: skip
             return await run_flight(
                 mission, model, link_url, pose_url, setup.log_root, options,

@@ -1,5 +1,5 @@
 """When the control loop runs: precisely at fixed deadlines, or the moment a new pose
-arrives.
+arrives (with the pose's path rehearsed just before it is due).
 
 asyncio's own timers are not precise enough for a 100 Hz loop: the event loop waits in
 ``epoll`` with its timeout rounded up to the millisecond, so a bare ``asyncio.sleep``
@@ -19,6 +19,11 @@ from collections.abc import Callable
 from typing import Any
 
 from groundctl.mocap.source import PoseSample
+
+REHEARSAL_LEAD = 0.0015
+"""s before the next pose is due that :class:`Rehearsal` runs: asyncio's timers fire up
+to a millisecond late (``epoll``'s timeout is rounded up), so it still runs before a
+pose that is on time, within about a millisecond of it."""
 
 
 def _resolve(future: asyncio.Future[Any], value: Any) -> None:
@@ -144,3 +149,53 @@ class PoseWakeup:
         finally:
             expiry.cancel()
             self.waiter = None
+
+
+class Rehearsal:
+    """Runs ``rehearse`` once a pose period after the last pose, ``lead`` s before the
+    next is due, unless that pose comes first (:meth:`cancel`).
+
+    On a virtual machine code that last ran a pose period ago (8 ms) runs several times
+    slower than code that ran a millisecond ago: its caches are cold. ``rehearse`` goes
+    over the pose's path (decode, frame map, guard, reference, controller) with copies
+    whose results nobody reads, so the pose itself then runs warm. One that raises
+    ends the rehearsals (``on_failure`` is told); the flight goes on without them."""
+
+    def __init__(
+        self,
+        loop: asyncio.AbstractEventLoop,
+        rehearse: Callable[[], None],
+        on_failure: Callable[[Exception], None],
+        lead: float = REHEARSAL_LEAD,
+    ) -> None:
+        self.loop = loop
+        self.rehearse = rehearse
+        self.on_failure = on_failure
+        self.lead = lead
+        self.pending: asyncio.TimerHandle | None = None
+        self.count = 0
+        """Rehearsals run."""
+        self.failed = False
+
+    def after_pose(self, received: float, period: float) -> None:
+        """Rehearse for the pose due ``period`` s after one received at ``received``
+        (monotonic s); not when the period is unknown or the time already past."""
+        self.cancel()
+        delay = received + period - self.lead - time.monotonic()
+        if not self.failed and period > 0 and 0 < delay < period:
+            self.pending = self.loop.call_later(delay, self._run)
+
+    def cancel(self) -> None:
+        """The pose came (or the flight ends): no rehearsal for it."""
+        if self.pending is not None:
+            self.pending.cancel()
+            self.pending = None
+
+    def _run(self) -> None:
+        self.pending = None
+        self.count += 1
+        try:
+            self.rehearse()
+        except Exception as err:  # the copies failing must not end the flight
+            self.failed = True
+            self.on_failure(err)

@@ -17,7 +17,7 @@ from groundctl.control.registry import make_controller
 from groundctl.control.types import ConfigError
 from groundctl.mocap.source import PoseSample, PoseTracker
 from groundctl.runtime.flight import FlightOptions, tick_mode
-from groundctl.runtime.timing import DeadlineTimer, PoseWakeup
+from groundctl.runtime.timing import DeadlineTimer, PoseWakeup, Rehearsal
 from labspec.vehicle import load_vehicle
 
 
@@ -112,6 +112,59 @@ def test_the_pose_hook_runs_before_the_waiter_wakes_and_only_when_it_waits() -> 
     seen, waited, from_thread, occluded = asyncio.run(scenario())
     assert (waited, from_thread, occluded) == (True, True, False)
     assert seen == [("task", True), ("hook", True), ("task", True)]
+
+
+def test_a_rehearsal_runs_once_before_the_next_pose_is_due_unless_that_pose_comes_first():
+    async def scenario() -> None:
+        loop = asyncio.get_running_loop()
+        ran: list[float] = []
+        failures: list[Exception] = []
+        rehearsal = Rehearsal(loop, lambda: ran.append(time.monotonic()), failures.append,
+                              lead=0.004)  # fmt: skip
+
+        async def settled() -> None:  # however loaded the machine: until nothing is pending
+            for _ in range(1000):
+                if rehearsal.pending is None:
+                    return
+                await asyncio.sleep(0.002)
+
+        received = time.monotonic()
+        rehearsal.after_pose(received, 0.02)
+        await settled()
+        assert len(ran) == 1 and rehearsal.count == 1
+        assert ran[0] >= received + 0.02 - 0.004  # not before it is due
+        rehearsal.after_pose(time.monotonic(), 0.5)
+        rehearsal.cancel()  # the pose came first
+        rehearsal.after_pose(time.monotonic(), 0.02)
+        rehearsal.after_pose(time.monotonic(), 0.02)  # a second pose replaces the first's
+        await settled()
+        assert len(ran) == 2
+        for when, period in ((time.monotonic() - 1.0, 0.02), (time.monotonic(), 0.0)):
+            rehearsal.after_pose(when, period)  # due in the past, or no pose rate yet
+            assert rehearsal.pending is None
+        assert failures == []
+
+    asyncio.run(scenario())
+
+
+def test_a_rehearsal_that_raises_ends_the_rehearsals_not_the_flight() -> None:
+    async def scenario() -> None:
+        calls: list[int] = []
+        failures: list[Exception] = []
+
+        def broken() -> None:
+            calls.append(1)
+            raise ValueError("copy broke")
+
+        rehearsal = Rehearsal(asyncio.get_running_loop(), broken, failures.append, lead=0.001)
+        rehearsal.after_pose(time.monotonic(), 0.01)
+        while rehearsal.pending is not None:
+            await asyncio.sleep(0.002)
+        rehearsal.after_pose(time.monotonic(), 0.01)
+        assert rehearsal.pending is None
+        assert calls == [1] and [str(f) for f in failures] == ["copy broke"]
+
+    asyncio.run(scenario())
 
 
 @pytest.mark.parametrize(
