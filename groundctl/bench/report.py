@@ -12,9 +12,10 @@ from pathlib import Path
 LATENCY_ONLY = [
     "Every figure is measured on this machine in loopback, on sim-bridge (our model of "
     "PX4, not PX4: PX4 SITL sends no receipts, so setpoint → vehicle exists only here), "
-    "by the command above: the floor first, with nothing else running, then two flights "
-    "of `missions/circle.toml` with cfo-mcpcc under `groundctl fly --sim` (sim-bridge on "
-    "the same two cores), one per tick mode.",
+    "by the command above: the floor first, with nothing else running, then three "
+    "flights of `missions/circle.toml` with cfo-mcpcc under `groundctl fly --sim` "
+    "(sim-bridge on the same two cores): on mocap ticks with and without the next pose's "
+    "rehearsal, and at a fixed rate.",
     "",
 ]
 """The preamble of a page with the latency section alone (``docs/latency.md``)."""
