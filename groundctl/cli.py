@@ -10,20 +10,16 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from groundctl.control.registry import CONTROLLERS
+from groundctl.control.registry import CONTROLLERS, FLIGHT_CONTROLLERS, ONBOARD
 from groundctl.control.types import ConfigError
 from labspec.arguments import POSITIVE, whole
 
-ONBOARD = "px4-position"
-"""``groundctl fly --controller px4-position``: the autopilot's own position controller
-(``groundctl.runtime.flight.ONBOARD``), flown from position + velocity setpoints."""
 
-
-def _controller_list(text: str, extra: tuple[str, ...] = ()) -> list[str]:
+def _controller_list(text: str, known_names: tuple[str, ...] = tuple(CONTROLLERS)) -> list[str]:
     names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in CONTROLLERS and n not in extra]
+    unknown = [n for n in names if n not in known_names]
     if unknown:
-        known = ", ".join([*CONTROLLERS, *extra])
+        known = ", ".join(known_names)
         raise argparse.ArgumentTypeError(
             f"unknown controller(s) {', '.join(unknown)}; known: {known}"
         )
@@ -259,7 +255,7 @@ def format_flight_table(results: list[Any]) -> str:
                  f"{m.get('mocap_to_setpoint_p99_ms', nan):.3f}")  # fmt: skip
         to_vehicle = (f"{m.get('setpoint_to_vehicle_p50_ms', nan):.3f} / "
                       f"{m.get('setpoint_to_vehicle_p99_ms', nan):.3f}")  # fmt: skip
-        outcome = r.reason if r.completed else f"LOST: {r.reason}"
+        outcome = r.outcome.summary
         if r.completed and "success" in m:
             outcome += "" if m["success"] else " (missed the success criteria)"
         lines.append(
@@ -286,7 +282,7 @@ def _setup(args: argparse.Namespace) -> Any:
         sim=args.sim, connect_url=args.connect, mocap_url=args.mocap,
         log_root=Path(args.log_dir), position_source=args.position_source, inner=args.inner,
         sim_vehicle=args.vehicle, force=getattr(args, "force", False),
-        tick=getattr(args, "tick", "auto"), rehearse=not getattr(args, "no_rehearsal", False),
+        tick=getattr(args, "tick", "auto"),
         vehicle_model=load_vehicle_model(args.model) if args.model else None,
     )  # fmt: skip
 
@@ -321,7 +317,22 @@ def _fly(args: argparse.Namespace) -> int:
     if args.json:
         with open(args.json, "w", encoding="utf-8") as out:
             json.dump([r.metrics for r in results], out, indent=2)
-    return 0 if results and all(r.completed for r in results) else 1
+    return flight_exit_code(results)
+
+
+EXIT_YIELDED = 3
+"""``groundctl fly``'s exit code when another source took the vehicle (and groundctl's
+guard had not stopped the flight): neither completed (0) nor lost (1)."""
+
+
+def flight_exit_code(results: list[Any]) -> int:
+    """0: every flight completed; 1: one lost control, was aborted, killed or failed;
+    :data:`EXIT_YIELDED`: one was taken by another source."""
+    if results and all(r.completed for r in results):
+        return 0
+    if any(r.yielded for r in results) and all(r.completed or r.yielded for r in results):
+        return EXIT_YIELDED
+    return 1
 
 
 def _identify(args: argparse.Namespace) -> int:
@@ -615,25 +626,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--vehicle", default=None, metavar="NAME|FILE",
         help="with --sim: sim-bridge's airframe instead of the mission's (e.g. px4-sih)",
     )  # fmt: skip
+    onboard = "; ".join(f"{name}: {spec.summary}" for name, spec in ONBOARD.items())
     fly.add_argument(
-        "--controller", choices=[*CONTROLLERS, ONBOARD], default=None, metavar="NAME",
-        help=f"fly this controller instead of the mission's ({everyone}; {ONBOARD}: "
-        "the autopilot's own position controller from position + velocity setpoints)",
+        "--controller", choices=list(FLIGHT_CONTROLLERS), default=None, metavar="NAME",
+        help=f"fly this controller instead of the mission's ({everyone}; {onboard})",
     )  # fmt: skip
     fly.add_argument(
-        "--controllers", type=lambda text: _controller_list(text, (ONBOARD,)), default=None,
-        help="comma-separated controllers, one flight each",
+        "--controllers", type=lambda text: _controller_list(text, tuple(FLIGHT_CONTROLLERS)),
+        default=None, help="comma-separated controllers, one flight each",
     )  # fmt: skip
     fly.add_argument(
         "--tick", choices=("auto", "mocap", "fixed"), default="auto",
         help="run the controller on every new pose as it is decoded (mocap), or at the "
         "mission's rate on precise deadlines (fixed); auto: mocap where mocap is the pose "
         "source and the controller's rate is not above the pose rate",
-    )  # fmt: skip
-    fly.add_argument(
-        "--no-rehearsal", action="store_true",
-        help="ticking on mocap, do not go over the next pose's path on copies just before it "
-        "is due (that keeps it in the caches: mocap → setpoint is shorter on a VM)",
     )  # fmt: skip
     fly.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
     fly.add_argument(

@@ -220,8 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--setpoint-receipts",
         type=_loopback_address,
         metavar="HOST:PORT",
-        help="send each attitude setpoint's arrival time there (groundctl --sim logs "
-        "setpoint → vehicle latency with it)",
+        help="send each attitude setpoint's and command's arrival time there (groundctl "
+        "--sim logs setpoint → vehicle latency with it; a test sees what reached the vehicle)",
     )
     return parser
 

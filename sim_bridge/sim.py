@@ -12,26 +12,16 @@ from __future__ import annotations
 import copy
 import math
 import re
-from collections import deque
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
 
-from groundctl.control.baselines.px4_pid import px4_in_air
-from groundctl.control.filters import VelocityFilter
 from groundctl.control.jit import compiled
-from groundctl.control.outer import OuterLoopController
-from groundctl.control.registry import controller_spec
-from groundctl.control.rotations import quat_from_euler, quat_multiply
-from groundctl.control.thrust import body_z_horizontal, realised_virtual_control
+from groundctl.control.rotations import quat_from_euler
 from groundctl.control.types import (
-    AttitudeThrustSetpoint,
     ConfigError,
     G,
-    KnownModel,
-    Reference,
     Vec,
     VehicleState,
 )
@@ -260,6 +250,14 @@ class SimulationConfig:
             raise ConfigError("stand_pivot needs translation_locked (the vehicle on its stand)")
 
 
+INNER_FIELDS = (
+    "t", "position", "velocity", "attitude", "rates", "rotor_speed", "throttle", "wind",
+    "load_position", "cable_tension", "euler", "euler_ref", "torque", "f_hat_attitude",
+    "f_true_attitude", "saturation", "thrust_setpoint", "landed",
+)  # fmt: skip
+"""The :class:`SimulationLog` fields with a row per inner-loop step."""
+
+
 @dataclass(frozen=True)
 class SimulationLog:
     """Time series of one flight, NED/FRD, SI.
@@ -313,6 +311,11 @@ class SimulationLog:
             np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
         ])  # fmt: skip
 
+    def between(self, start: float, end: float) -> SimulationLog:
+        """The inner-loop rows with ``start <= t <= end`` (the outer rows as they are)."""
+        keep = (self.t >= start - 1e-9) & (self.t <= end + 1e-9)
+        return replace(self, **{name: getattr(self, name)[keep] for name in INNER_FIELDS})
+
     @classmethod
     def from_rows(cls, rows: Vec, outer: dict[str, Vec], impact: float) -> SimulationLog:
         i = C_INNER
@@ -349,8 +352,9 @@ class SimulationLog:
 class MocapModel:
     """What an outer loop sees in a loopback flight (sim-bridge's NatNet stream read by
     groundctl): poses sampled at ``rate_hz`` with white noise, delivered ``latency`` s
-    later, velocity from groundctl's own :class:`VelocityFilter`. sim-bridge's mocap
-    server takes its defaults from here."""
+    later, velocity from groundctl's own velocity filter (the lockstep flight's
+    :class:`~sim_bridge.lockstep.MocapSampler`). sim-bridge's mocap server takes its
+    defaults from here."""
 
     rate_hz: float = 120.0
     position_noise: float = 0.0003
@@ -375,62 +379,10 @@ class MocapModel:
             raise ConfigError(f"mocap dropout must be in [0, 1), got {self.dropout!r}")
 
 
-class _MocapSampler:
-    """Samples the true pose per :class:`MocapModel` as the simulation advances."""
-
-    def __init__(self, model: MocapModel, sim: Simulation) -> None:
-        self.model = model
-        self.rng = np.random.default_rng(model.seed)
-        self.velocity = VelocityFilter(model.velocity_cutoff_hz)
-        self.pending: deque[tuple[float, Vec, Vec]] = deque()
-        self.next_sample = sim.time
-        self.started = False  # the first frame is never lost: the loop starts on it
-        self.observe(sim)
-        self.started = True
-        stamp, position, attitude = self.pending.popleft()
-        self.current = VehicleState(position, self.velocity.update(stamp, position), attitude)
-
-    def observe(self, sim: Simulation) -> None:
-        m = self.model
-        while sim.time + 1e-9 >= self.next_sample:
-            truth = sim.state()
-            position = truth.position + m.position_noise * self.rng.standard_normal(3)
-            angle = math.radians(m.attitude_noise_deg) * self.rng.standard_normal(3)
-            small = np.array([1.0, angle[0] / 2, angle[1] / 2, angle[2] / 2])
-            attitude = quat_multiply(truth.attitude, small / np.linalg.norm(small))
-            self.next_sample += 1.0 / m.rate_hz
-            if m.dropout and self.started and self.rng.random() < m.dropout:
-                continue  # lost on the way: the next one that arrives is differenced
-            self.pending.append((sim.time, position, attitude))  # stamped when taken
-
-    def state(self, now: float) -> VehicleState:
-        while self.pending and self.pending[0][0] + self.model.latency <= now + 1e-9:
-            stamp, position, attitude = self.pending.popleft()
-            velocity = self.velocity.update(stamp, position)
-            self.current = VehicleState(position, velocity, attitude)
-        return self.current
-
-
-def _known_accel(model: KnownModel, sp: AttitudeThrustSetpoint) -> Vec:
-    """``f_k + b u`` of eq. (6) for the virtual control a setpoint encodes (eq. 3)."""
-    ux, uy = body_z_horizontal(sp.roll, sp.pitch, sp.yaw)
-    vertical = sp.thrust * model.max_thrust * math.cos(sp.roll) * math.cos(sp.pitch)
-    b = model.input_gain
-    result: Vec = model.known_accel + b * np.array([ux, uy, vertical])
-    return result
-
-
-def _realised_accel(model: KnownModel, sp: AttitudeThrustSetpoint, attitude: Vec) -> Vec:
-    """``f_k + b u`` of eq. (6) with ``u`` realised along ``attitude`` (eq. 3 on the
-    vehicle's attitude times the commanded thrust), as the realised observer input."""
-    u = realised_virtual_control(model, sp.thrust, attitude)
-    result: Vec = model.known_accel + model.input_gain * u
-    return result
-
-
 class Simulation:
     """A vehicle on a simulated clock. Drive it with :meth:`advance` (a setpoint for a
-    while) or :meth:`fly` (an outer-loop controller on a trajectory)."""
+    while); a flight with an outer loop goes through the flight core
+    (:func:`sim_bridge.lockstep.fly`)."""
 
     def __init__(self, config: SimulationConfig | None = None, record: bool = True) -> None:
         """``record=False`` keeps only the newest row (a long-running vehicle)."""
@@ -694,78 +646,6 @@ class Simulation:
         self.send(setpoint)
         self.advance(duration)
         return self.log()
-
-    def fly(
-        self,
-        controller: OuterLoopController,
-        reference_at: Callable[[float], Reference],
-        duration: float,
-        rate_hz: float | None = None,
-        controller_name: str | None = None,
-        measurement: MocapModel | None = None,
-        actions: Sequence[tuple[float, Callable[[Simulation], None]]] = (),
-    ) -> SimulationLog:
-        """Close an outer loop at ``rate_hz`` (default the controller's registered rate)
-        along ``reference_at(t)`` for ``duration`` s, on the true body-origin state or,
-        with ``measurement``, on what mocap would deliver (then the physics advances in
-        inner-loop steps so that samples carry the time they were taken). ``actions`` run
-        at their times (s of sim time), before that tick's control step."""
-        if rate_hz is None:
-            rate_hz = controller_spec(controller_name).rate_hz if controller_name else 100.0
-        ticks_per = self.config.inner.rate_hz / rate_hz
-        if abs(ticks_per - round(ticks_per)) > 1e-9:
-            raise ConfigError(
-                f"the outer loop rate ({rate_hz:g} Hz) must divide the inner loop rate "
-                f"({self.config.inner.rate_hz:g} Hz)"
-            )
-        dt = 1.0 / rate_hz
-        ticks = round(duration * rate_hz)
-        out = {
-            "t": np.empty(ticks),
-            "reference": np.empty((ticks, 3)),
-            "setpoint": np.empty((ticks, 4)),
-            "f_hat": np.empty((ticks, 3)),
-            "f_true": np.full((ticks, 3), np.nan),
-            "f_true_realised": np.full((ticks, 3), np.nan),
-        }
-        sampler = None if measurement is None else _MocapSampler(measurement, self)
-        controller.reset(self.state(), reference_at(self.time))
-        previous: tuple[Vec, Vec, Vec] | None = None
-        inner_dt = 1.0 / self.config.inner.rate_hz
-        steps = round(ticks_per)
-        pending = sorted(actions, key=lambda a: a[0])
-        for k in range(ticks):
-            while pending and pending[0][0] <= self.time + 1e-9:
-                pending.pop(0)[1](self)
-            truth = self.state()
-            state = truth if sampler is None else sampler.state(self.time)
-            reference = reference_at(self.time)
-            if hasattr(controller, "in_air"):  # PX4-PID's land detector, as the runtime's
-                controller.in_air = px4_in_air(self.time, state.position)
-            output = controller.step(dt, state, reference)
-            sp = output.setpoint
-            setpoint = Setpoint.from_euler(sp.roll, sp.pitch, sp.yaw, sp.thrust)
-            if previous is not None:
-                velocity, known, realised = previous
-                out["f_true"][k] = (truth.velocity - velocity) / dt - known
-                out["f_true_realised"][k] = (truth.velocity - velocity) / dt - realised
-            previous = (
-                truth.velocity,
-                _known_accel(self.model, sp),
-                _realised_accel(self.model, sp, truth.attitude),
-            )
-            out["t"][k] = self.time
-            out["reference"][k] = reference.position
-            out["setpoint"][k] = (sp.roll, sp.pitch, sp.yaw, sp.thrust)
-            out["f_hat"][k] = output.internals.f_hat
-            self.send(setpoint)
-            if sampler is None:
-                self.advance(dt)
-                continue
-            for _ in range(steps):
-                self.advance(inner_dt)
-                sampler.observe(self)
-        return self.log(out)
 
 
 def hover_setpoint(vehicle: Vehicle, yaw: float = 0.0) -> Setpoint:

@@ -1,5 +1,7 @@
 """Who may import whom: groundctl's flight side imports no simulator; the simulator
-imports only the shared descriptions (labspec) and the control library."""
+imports only the shared descriptions (labspec) and groundctl's pure code: the control
+library, the flight core (``groundctl.flight``) and the mission and pose types the core
+speaks; the flight core does no I/O."""
 
 from __future__ import annotations
 
@@ -33,8 +35,12 @@ def test_no_groundctl_module_outside_the_bench_imports_the_simulator() -> None:
     assert {k: v for k, v in offenders.items() if v} == {}
 
 
-def test_the_simulator_imports_only_labspec_and_the_control_library_of_groundctl() -> None:
-    allowed = ("groundctl.control",)
+PURE = ("groundctl.control", "groundctl.flight", "groundctl.mission", "groundctl.mocap.source")
+"""groundctl's pure parts: no sockets, no processes, no event loop."""
+
+
+def test_the_simulator_imports_only_labspec_and_the_pure_parts_of_groundctl() -> None:
+    allowed = PURE
     offenders = {}
     for path in (ROOT / "sim_bridge").rglob("*.py"):
         bad = sorted(
@@ -44,6 +50,17 @@ def test_the_simulator_imports_only_labspec_and_the_control_library_of_groundctl
         if bad:
             offenders[str(path.relative_to(ROOT))] = bad
     assert offenders == {}
+
+
+def test_the_flight_core_does_no_io_and_imports_only_pure_parts() -> None:
+    """``groundctl.flight`` decides every flight, live and simulated: no clock, no event
+    loop, no sockets, no link, no log files of its own."""
+    io = ("asyncio", "socket", "threading", "time", "subprocess", "select", "mavsdk",
+          "pymavlink", "sim_bridge")  # fmt: skip
+    for path in (ROOT / "groundctl" / "flight").rglob("*.py"):
+        for module in imported_modules(path):
+            assert not module.startswith(io), (path.name, module)
+            assert not module.startswith("groundctl") or module.startswith(PURE), (path, module)
 
 
 def test_labspec_imports_neither_side() -> None:

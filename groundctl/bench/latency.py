@@ -114,6 +114,7 @@ async def deadline_lateness(duration: float, precise: bool, rate_hz: float = 100
 async def set_attitude_cost(count: int = 2000) -> Percentiles:
     """MAVSDK's ``set_attitude`` on a connected loopback sim-bridge (not armed: the call
     stores the setpoint and sends it, as in flight)."""
+    from groundctl.control.types import AttitudeThrustSetpoint
     from groundctl.link.vehicle import VehicleLink
     from groundctl.runtime.session import connect, sim_bridge
 
@@ -122,8 +123,9 @@ async def set_attitude_cost(count: int = 2000) -> Percentiles:
             link = VehicleLink(system, lambda _text: None)
             costs = []
             for i in range(count + 50):
+                setpoint = AttitudeThrustSetpoint(0.001 * (i % 7), 0.0, 0.0, 0.3 + 1e-4 * (i % 11))
                 start = time.perf_counter()
-                link.send_attitude(0.001 * (i % 7), 0.0, 0.0, 0.3 + 1e-4 * (i % 11))
+                link.send(setpoint)
                 if i >= 50:
                     costs.append(time.perf_counter() - start)
                 await asyncio.sleep(0.002)
@@ -132,22 +134,26 @@ async def set_attitude_cost(count: int = 2000) -> Percentiles:
 
 def pose_work(period: float, asleep: bool, count: int = 600) -> Percentiles:
     """The ground side's own work for one pose, in-process, on the circle: frame map,
-    tracker, guard, reference and cfo-mcpcc's step, run back to back or each after
-    sleeping one pose ``period`` (as in flight). On a VM the second is several times the
-    first: code that last ran a period ago runs from cold caches, so the machine, not
-    the work, sets most of mocap → setpoint."""
+    tracker, the flight core's tick (authority, guard, reference, cfo-mcpcc's command)
+    and its settle, run back to back or each after sleeping one pose ``period`` (as in
+    flight). On a VM the second is several times the first: code that last ran a period
+    ago runs from cold caches, so the machine, not the work, sets most of mocap →
+    setpoint."""
     from groundctl.bench.design_model import STANDARD_VEHICLE
     from groundctl.control.registry import make_controller
-    from groundctl.control.types import VehicleState
+    from groundctl.flight.core import FlightCore, FlightPlan, Phase, VehicleStatus
     from groundctl.mission.schema import load_mission
     from groundctl.mocap.source import PoseTracker
-    from groundctl.runtime.guard import guard_reason
     from labspec.frames import FrameConvention
 
     mission = load_mission(Path(__file__).resolve().parents[2] / "missions" / "circle.toml")
     trajectory = mission.trajectory()
     convention, tracker = FrameConvention("motive-y-up"), PoseTracker("circle")
     controller = make_controller("cfo-mcpcc", STANDARD_VEHICLE, period)
+    bounds = (0.25 * period, 2.5 * period)
+    hover = STANDARD_VEHICLE.hover_thrust
+    plan = FlightPlan.for_mission(mission, 1.0 / period, hover, on_mocap=True, step_bounds=bounds)
+    core = FlightCore(plan, controller, time.perf_counter)
     level = np.array([1.0, 0.0, 0.0, 0.0])
     costs = []
     for n in range(count + 50):
@@ -157,10 +163,13 @@ def pose_work(period: float, asleep: bool, count: int = 600) -> Percentiles:
             time.sleep(period)
         start = time.perf_counter()
         p, q = convention.to_ned(position, attitude)
-        sample = tracker.add(p, q, True, time.monotonic(), t)
-        guard_reason(mission.guard, sample, time.monotonic(), 0.0, 1.0 / period)
-        state = VehicleState(sample.position, sample.velocity, sample.attitude, sample.attitude)
-        controller.step(period, state, trajectory.at(t))
+        now = time.monotonic()
+        sample = tracker.add(p, q, True, now, t)
+        mode = "OFFBOARD" if core.phase == Phase.MISSION else "HOLD"
+        acts = core.tick(now, sample, 1.0 / period, VehicleStatus(True, mode, True, 0.0, level))
+        core.settle()
+        for command in acts.commands:  # answered at once: the flight starts at the first pose
+            core.answered(command, True, "SUCCESS", now)
         if n >= 50:
             costs.append(time.perf_counter() - start)
     return Percentiles.of(costs)
@@ -181,19 +190,17 @@ class LatencyFlight:
     ticks: int
 
 
-def fly_circle(tick: str, log_root: Path, rehearse: bool = True) -> LatencyFlight:
-    """``missions/circle.toml`` with cfo-mcpcc on a loopback sim-bridge (on mocap ticks,
-    with or without the next pose's rehearsal)."""
+def fly_circle(tick: str, log_root: Path) -> LatencyFlight:
+    """``missions/circle.toml`` with cfo-mcpcc on a loopback sim-bridge."""
     from groundctl.mission.schema import load_mission
     from groundctl.runtime.session import FlightSetup, fly_command
 
     mission = load_mission(Path(__file__).resolve().parents[2] / "missions" / "circle.toml")
-    setup = FlightSetup(sim=True, log_root=log_root, tick=tick, rehearse=rehearse)
+    setup = FlightSetup(sim=True, log_root=log_root, tick=tick)
     (result,) = fly_command(mission, setup, ["cfo-mcpcc"], out=io.StringIO())
     m: dict[str, Any] = result.metrics
-    label = tick if tick == "fixed" or rehearse else f"{tick}, no rehearsal"
     return LatencyFlight(
-        label, result.completed, m["rmse_m"], m["mocap_to_setpoint_p50_ms"],
+        tick, result.completed, m["rmse_m"], m["mocap_to_setpoint_p50_ms"],
         m["mocap_to_setpoint_p99_ms"], m["setpoint_to_vehicle_p50_ms"],
         m["setpoint_to_vehicle_p99_ms"], m["loop_late_p50_ms"], m["loop_late_p99_ms"],
         m["loop_overruns"], m["ticks"],
@@ -219,10 +226,7 @@ def measure_latency(idle_seconds: float = 10.0) -> LatencyReport:
     handoff = asyncio.run(set_attitude_cost())
     warm, asleep = pose_work(POSE_PERIOD, False), pose_work(POSE_PERIOD, True)
     with tempfile.TemporaryDirectory() as folder:
-        flights = [
-            fly_circle(tick, Path(folder), rehearse)
-            for tick, rehearse in (("mocap", True), ("mocap", False), ("fixed", True))
-        ]
+        flights = [fly_circle(tick, Path(folder)) for tick in ("mocap", "fixed")]
     return LatencyReport(udp, handoff, coarse, precise, warm, asleep, flights)
 
 
@@ -239,7 +243,7 @@ def format_latency(report: LatencyReport) -> str:
         row("100 Hz deadlines, asyncio.sleep, idle: lateness", report.asyncio_deadlines),
         row("100 Hz deadlines, DeadlineTimer, idle: lateness", report.precise_deadlines),
         row(
-            "a pose's work in-process (map, tracker, guard, reference, step), back to back",
+            "a pose's work in-process (map, tracker, the core's tick and settle), back to back",
             report.pose_work_warm,
         ),
         row("the same, each after a pose period (8.3 ms) asleep", report.pose_work_asleep),
@@ -259,8 +263,7 @@ def format_latency(report: LatencyReport) -> str:
     lines.append(
         "\nOn mocap ticks, lateness is a pose's wait from its arrival to its tick; at a "
         "fixed rate, a tick's from its deadline (and mocap → setpoint includes the pose's "
-        "wait for the next tick). A rehearsal goes over the next pose's path on copies "
-        "just before it is due, so the pose finds it in the caches "
-        "(`groundctl.runtime.timing.Rehearsal`; `groundctl fly --no-rehearsal`)."
+        "wait for the next tick). Every flight goes through the flight core "
+        "(`groundctl.flight`): mocap → setpoint is the pose's way through it to MAVSDK."
     )
     return "\n".join(lines)

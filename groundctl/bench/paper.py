@@ -30,10 +30,10 @@ from groundctl.control.registry import (
     variant_label,
 )
 from groundctl.control.types import ConfigError, G, Vec
+from groundctl.flight.core import FlightPlan
 from groundctl.logs.metrics import tracking_metrics
-from groundctl.mission.schema import GuardLimits
-from labspec.px4_params import DISTURBANCE_PARAMS, PARAM_BY_NAME
 from labspec.vehicle import load_vehicle
+from sim_bridge import lockstep
 from sim_bridge.disturbances.payloads import SlungPayload, midpoint_of_motors_1_4
 from sim_bridge.disturbances.wind import WindTunnel
 from sim_bridge.inner.attitude import InnerLoopConfig
@@ -102,41 +102,6 @@ class BenchRun:
         return record
 
 
-def lost_control(log: SimulationLog, guard: GuardLimits, window: tuple[float, float]) -> str | None:
-    """The runtime guard's verdict on a lockstep flight (:func:`loss_event`) in words."""
-    return _in_words(loss_event(log, guard, window))
-
-
-def _in_words(event: tuple[str, float] | None) -> str | None:
-    return None if event is None else f"{event[0]} at t = {event[1]:.1f} s"
-
-
-def loss_event(
-    log: SimulationLog, guard: GuardLimits, window: tuple[float, float]
-) -> tuple[str, float] | None:
-    """The runtime guard's verdict on a lockstep flight: the earliest of leaving the
-    geofence, tilting past the limit, touching the ground while the mission is flying,
-    or a non-finite state, and its time (s)."""
-    finite = np.all(np.isfinite(log.position), axis=1) & np.all(np.isfinite(log.euler), axis=1)
-    lo, hi = np.array(guard.geofence_min), np.array(guard.geofence_max)
-    with np.errstate(invalid="ignore"):
-        outside = np.any((log.position < lo) | (log.position > hi), axis=1) & finite
-        cos_tilt = np.cos(log.euler[:, 0]) * np.cos(log.euler[:, 1])
-        tilt = np.degrees(np.arccos(np.clip(np.where(finite, cos_tilt, 1.0), -1.0, 1.0)))
-    flying = (log.t > window[0]) & (log.t < window[1])
-    events = {
-        "diverged (non-finite state)": ~finite,
-        "geofence": outside,
-        f"tilt {tilt.max():.0f}°": tilt > guard.max_tilt_deg,
-        "crashed": log.landed & flying & finite,
-    }
-    first = [(int(np.argmax(rows)), name) for name, rows in events.items() if rows.any()]
-    if not first:
-        return None
-    index, name = min(first)
-    return name, float(log.t[index])
-
-
 def _observer_error(f_hat: Vec, f_true: Vec, keep: Vec) -> list[float] | None:
     estimate, truth = f_hat[keep], f_true[keep]
     ok = np.all(np.isfinite(estimate), axis=1) & np.all(np.isfinite(truth), axis=1)
@@ -149,22 +114,6 @@ def _variation(f_true: Vec, keep: Vec) -> list[float] | None:
     truth = f_true[keep]
     truth = truth[np.all(np.isfinite(truth), axis=1)]
     return [float(v) for v in np.std(truth, axis=0)] if len(truth) else None
-
-
-def _schedule(scenario: Scenario) -> list[tuple[float, Callable[[Simulation], None]]]:
-    """The mission's disturbances as sim actions, through the same SIM_* parameter
-    mapping sim-bridge applies when groundctl sets them on the wire."""
-    values = {name: PARAM_BY_NAME[name].default for name in DISTURBANCE_PARAMS}
-    actions = []
-    for change in scenario.mission.disturbances:
-
-        def act(sim: Simulation, params: tuple[tuple[str, float], ...] = change.params) -> None:
-            for name, value in params:
-                values[name] = value
-                sim.apply_disturbance_param(name, dict(values), seed=sim.config.seed)
-
-        actions.append((change.at, act))
-    return actions
 
 
 def run_outer(
@@ -200,35 +149,32 @@ def run_outer(
         config = dataclasses.replace(config, **variant)
     reading = observer_reading(config)
     rate = mission.rate_hz or controller_spec(name).rate_hz
-    controller = make_controller(name, vehicle.known_model(), 1.0 / rate, config)
-    mission.check_reference()
-    trajectory = mission.trajectory()
-    duration = trajectory.duration if truncate is None else min(truncate, trajectory.duration)
+    model = vehicle.known_model()
+    controller = make_controller(name, model, 1.0 / rate, config)
+    plan = FlightPlan.for_mission(mission, rate, model.hover_thrust, truncate)
     sim = Simulation(SimulationConfig(
         vehicle=flown, design_vehicle=vehicle, inner=InnerLoopConfig(kind=inner_loop),
         transport_delay=TRANSPORT_DELAY, seed=seed,
     ))  # fmt: skip
     measurement = MocapModel(seed=seed) if mocap is None else dataclasses.replace(mocap, seed=seed)
-    log = sim.fly(
-        controller, trajectory.at, duration, rate, name,
-        measurement=measurement, actions=_schedule(scenario),
-    )  # fmt: skip
-    start, end = mission.tracking_window()
-    window = (start, min(end, duration))
-    rows = np.minimum(np.searchsorted(log.t, log.t_outer), len(log.t) - 1)
-    metrics = tracking_metrics(log.t_outer, log.position[rows], log.reference, window)
+    flight = lockstep.fly(sim, controller, plan, measurement)
+    log, outcome = flight.log, flight.outcome
+    if outcome.kind == "refused":
+        raise ConfigError(f"{scenario.name} with {name}: {outcome.reason}")
+    window = plan.tracking_window
+    metrics = tracking_metrics(log.t_outer, flight.truth, log.reference, window)
     keep = (log.t_outer >= window[0]) & (log.t_outer <= window[1])
-    event = loss_event(log, mission.guard, window)
-    reason = _in_words(event)
+    lost = outcome.kind == "lost"
+    reason = f"{outcome.reason} at t = {outcome.at:.1f} s" if lost else outcome.summary
     f_true = log.f_true_velocity_realised if reading == "realised" else log.f_true_velocity
     trace = {
-        "t": log.t_outer, "position": log.position[rows], "reference": log.reference,
+        "t": log.t_outer, "position": flight.truth, "reference": log.reference,
         "f_hat": log.f_hat_velocity, "f_true": f_true,
     }  # fmt: skip
     return BenchRun(
-        scenario.name, name, gains, seed, reason is not None, reason or "completed",
+        scenario.name, name, gains, seed, lost, reason,
         float(metrics["duration_s"]),  # type: ignore[arg-type]
-        lost_at=math.nan if event is None else event[1],
+        lost_at=outcome.at if lost else math.nan,
         observer_input=reading,
         label=variant_label(name, config),
         rmse_m=float(metrics["rmse_m"]),  # type: ignore[arg-type]

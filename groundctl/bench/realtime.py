@@ -1,8 +1,10 @@
 """How much faster than real time the simulated vehicle runs (issue 3's figure of merit).
 
 Each case flies ``duration`` simulated seconds in the lockstep :class:`Simulation` after
-a short warm-up (numba compiles, or loads its cache, on first use); the wall time is the
-median over ``repeats`` runs on one core.
+a short warm-up (numba compiles, or loads its cache, on first use): a hover on a fixed
+setpoint, or a hold with an outer loop through the flight core (then a little more: the
+landing and disarm that end the flight); the wall time is the median over ``repeats``
+runs on one core.
 """
 
 from __future__ import annotations
@@ -16,9 +18,13 @@ import numpy as np
 
 from groundctl.control.registry import controller_spec, make_controller
 from groundctl.control.types import Reference
+from groundctl.flight.core import FlightPlan
+from groundctl.mission.schema import GuardLimits
+from sim_bridge import lockstep
 from sim_bridge.disturbances.payloads import SlungPayload
 from sim_bridge.disturbances.wind import Dryden, FanJet
 from sim_bridge.inner.attitude import InnerLoopConfig
+from sim_bridge.lockstep import ReferenceTrajectory
 from sim_bridge.sim import Simulation, SimulationConfig, hover_setpoint
 
 HOME = (0.0, 0.0, -1.5)
@@ -79,10 +85,11 @@ def _runner(case: _Case, duration: float) -> Callable[[], None]:
         if case.outer is None:
             sim.hold(duration, hover_setpoint(sim.vehicle))
             return
-        controller = make_controller(case.outer, sim.vehicle.known_model())
-        sim.fly(
-            controller, lambda t: Reference(np.array(HOME)), duration, controller_name=case.outer
-        )
+        model = sim.vehicle.known_model()
+        spec = controller_spec(case.outer)
+        hold = ReferenceTrajectory(lambda t: Reference(np.array(HOME)), duration)
+        plan = FlightPlan(lambda start: hold, GuardLimits(), spec.rate_hz, model.hover_thrust)
+        lockstep.fly(sim, make_controller(case.outer, model), plan)
 
     return run
 

@@ -161,6 +161,7 @@ def banner_of(view: RuntimeView, guard: GuardLimits) -> Banner:
         armable=t.armable,
         local_position_ok=t.local_position_ok,
         failsafe=flight.failsafe if flight is not None and flight.result is None else None,
+        yielded=flight.yielded if flight is not None else None,
     )
     if not view.connected and view.connecting:
         return Banner("NOT READY", "connecting…", Level.WARN)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import dataclasses
 import threading
 import time
 import traceback
@@ -21,11 +22,12 @@ import numpy as np
 
 from groundctl.console.status import LoopStats
 from groundctl.control.rotations import euler_from_quat
+from groundctl.flight.core import Phase, TickRow
 from groundctl.link.vehicle import TelemetrySnapshot
 from groundctl.mission.schema import Disturbance, Mission
 from groundctl.mission.vehicle_model import VehicleModel
 from groundctl.mocap.source import MocapStats
-from groundctl.runtime.flight import FlightControls, FlightOptions, FlightResult, TickRecord, fly
+from groundctl.runtime.flight import FlightControls, FlightOptions, FlightResult, fly
 from groundctl.runtime.session import (
     FlightSetup,
     SimBridgeLink,
@@ -76,7 +78,11 @@ class FlightState:
     t: float = 0.0
     duration: float = 0.0
     result: FlightResult | None = None
+    phase: str = "preflight"
     failsafe: str | None = None
+    """The guard's reason while it brings the vehicle down."""
+    yielded: str | None = None
+    """Who took the vehicle, and when: groundctl sends nothing more but the kill."""
     error: str | None = None
 
 
@@ -340,31 +346,35 @@ class ConsoleRuntime:
     ) -> None:
         self.controls = FlightControls()
         model, vehicle_file = known_vehicle(mission, FlightSetup(vehicle_model=self.vehicle_model))
+
+        def on_phase(phase: Phase, cause: str) -> None:
+            with self._lock:
+                state.phase = phase.value
+                if phase == Phase.FAILSAFE:
+                    state.failsafe = cause
+                elif phase == Phase.YIELDED:
+                    state.yielded = cause
+
         options = FlightOptions(
             controller, self.position_source, apply_disturbances=self.sim_vehicle is not None,
             attitude_loop=vehicle_file.attitude_loop if vehicle_file is not None else None,
             receipts_port=self._sim_urls.receipts_port if self._sim is not None else None,
+            on_phase=on_phase,
         )  # fmt: skip
-        link = session.link
-
-        def event(text: str) -> None:
-            if text.startswith("GUARD: "):
-                state.failsafe = text.removeprefix("GUARD: ")
-            self.say(text)
-
-        link.on_event = event
         try:
             result = await fly(
-                mission, link, session.source, model, self.log_root, options,
+                mission, session.link, session.source, model, self.log_root, options,
                 self.controls, self._on_tick, session.witness,
             )  # fmt: skip
         except Exception as err:  # fly() has said why; keep it for the screen
-            state.error = f"{type(err).__name__}: {err}"
+            with self._lock:
+                state.error = f"{type(err).__name__}: {err}"
             return
         finally:
-            link.on_event = self.say
-            state.failsafe = None
-        state.result = result
+            with self._lock:
+                state.failsafe = None
+        with self._lock:
+            state.result = result
         m = result.metrics
         self.say(f"flight {result.reason}: log {result.folder}")
         if "rmse_m" in m:
@@ -374,21 +384,21 @@ class ConsoleRuntime:
                 f"success {'yes' if m.get('success') else 'no'}"
             )
 
-    def _on_tick(self, tick: TickRecord) -> None:
+    def _on_tick(self, tick: TickRow, duration: float) -> None:
         """On the control loop: store and return."""
+        assert tick.sample is not None and tick.output is not None and tick.setpoint is not None
         p, r = tick.sample.position, tick.reference.position
-        v, out = tick.sample.velocity, tick.output
+        v, f_hat = tick.sample.velocity, tick.output.internals.f_hat
         roll, pitch, yaw = euler_from_quat(tick.sample.attitude)
-        f_hat = out.internals.f_hat
         row = (
             tick.t, p[0], p[1], p[2], r[0], r[1], r[2], v[0], v[1], v[2],
-            f_hat[0], f_hat[1], f_hat[2], roll, pitch, yaw, out.setpoint.thrust,
+            f_hat[0], f_hat[1], f_hat[2], roll, pitch, yaw, tick.setpoint.attitude_thrust()[3],
         )  # fmt: skip
         with self._lock:
             self._ticks.append(row)
-            self.loop_stats.add(tick.t, tick.late, tick.dt)
-        if self.flight is not None:
-            self.flight.t, self.flight.duration = tick.t, tick.duration
+            self.loop_stats.add(tick.t, tick.late, tick.step_dt)
+            if self.flight is not None:
+                self.flight.t, self.flight.duration = tick.t, duration
 
     # -- the screen's copy ---------------------------------------------------------------
     def view(self, points: int = 400) -> RuntimeView:
@@ -399,6 +409,7 @@ class ConsoleRuntime:
             rows = self._ticks.ordered()
             stats = self.loop_stats
             loop = (stats.rate(), stats.jitter(), stats.overruns)
+            flight = None if self.flight is None else dataclasses.replace(self.flight)
         if len(rows):
             rows = rows[rows[:, 0] >= rows[-1, 0] - PLOT_WINDOW]
         if len(rows) > points:  # what the screen can draw, and the newest tick
@@ -434,7 +445,7 @@ class ConsoleRuntime:
             loop_rate=loop[0] if self.flying else 0.0,
             loop_jitter=loop[1],
             loop_overruns=loop[2],
-            flight=self.flight,
+            flight=flight,
             series=series,
             events=events,
             pose_source=self.position_source,

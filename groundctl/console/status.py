@@ -40,7 +40,7 @@ class Level(Enum):
 @dataclass(frozen=True)
 class Banner:
     state: str
-    """NOT READY, READY, ARMED, OFFBOARD, HOLD, LANDING, FAILSAFE or COMM LOST."""
+    """NOT READY, READY, ARMED, OFFBOARD, HOLD, LANDING, FAILSAFE, YIELDED or COMM LOST."""
     detail: str
     level: Level
 
@@ -58,14 +58,16 @@ class VehicleStatus:
     local_position_ok: bool = False
     failsafe: str | None = None
     """The guard's reason while it is bringing the vehicle down."""
+    yielded: str | None = None
+    """Who took the vehicle from groundctl's flight, while it is still armed."""
 
 
 def flight_status(
     vehicle: VehicleStatus, mocap: tuple[Level, str] | None, pose_name: str = "mocap"
 ) -> Banner:
-    """The banner: COMM LOST and FAILSAFE first, then what the armed vehicle is doing,
-    then READY or NOT READY with every reason it will not arm (``mocap`` is the pose
-    source's verdict, ``pose_name`` what the operator calls that source)."""
+    """The banner: COMM LOST, FAILSAFE and YIELDED first, then what the armed vehicle is
+    doing, then READY or NOT READY with every reason it will not arm (``mocap`` is the
+    pose source's verdict, ``pose_name`` what the operator calls that source)."""
     if not vehicle.connected:
         return Banner("NOT READY", "not connected: press c to connect", Level.WARN)
     if vehicle.heartbeat_age > HEARTBEAT_TIMEOUT:
@@ -73,8 +75,12 @@ def flight_status(
         said = f"no heartbeat for {age:.1f} s" if math.isfinite(age) else "no heartbeat yet"
         return Banner("COMM LOST", said, Level.BAD)
     if vehicle.armed:
-        if vehicle.failsafe:
-            return Banner("FAILSAFE", vehicle.failsafe, Level.BAD)
+        quiet = "groundctl sends nothing (k k still kills)"
+        if vehicle.failsafe:  # the guard's cause first, and who took over after it
+            then = f"; then {vehicle.yielded}: {quiet}" if vehicle.yielded else ""
+            return Banner("FAILSAFE", vehicle.failsafe + then, Level.BAD)
+        if vehicle.yielded:
+            return Banner("YIELDED", f"{vehicle.yielded}: {quiet}", Level.BAD)
         if vehicle.flight_mode == "LAND":
             return Banner("LANDING", "landing", Level.WARN)
         if vehicle.flight_mode == "HOLD" and vehicle.in_air:

@@ -9,7 +9,7 @@ setpoint plus its internals. The observer inside MCPCC is a swappable part: CFO2
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Protocol
 
 from groundctl.control.differentiators import HOD2
 from groundctl.control.laws import mcpcc_first_order
@@ -27,6 +27,7 @@ from groundctl.control.types import (
     OuterLoopOutput,
     OutputLimits,
     Reference,
+    Setpoint,
     Vec,
     VehicleState,
     vec3,
@@ -36,30 +37,60 @@ Triple = tuple[float, float, float]
 
 
 class OuterLoopController(Protocol):
-    """One tick of position control: state + reference → attitude-thrust setpoint."""
+    """One tick of position control: state + reference → setpoint. A tick is
+    :meth:`command` then :meth:`settle`: the runtime sends the setpoint in between, so
+    what only serves the next tick (an observer's advance) is off the pose → setpoint
+    path; :meth:`step` is the two in one."""
 
     def reset(self, state: VehicleState, reference: Reference) -> None:
         """Start from ``state`` with observers at rest and no disturbance estimate."""
         ...
 
-    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
-        """Advance by ``dt`` seconds and return the setpoint to send with its internals."""
-        ...
-
-
-@runtime_checkable
-class SplitStep(Protocol):
-    """A controller whose :meth:`OuterLoopController.step` is ``command`` then ``settle``:
-    the runtime sends the setpoint in between, so updates that only serve the next tick
-    (an observer's advance) are off the pose → setpoint path."""
-
     def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
-        """This tick's output; the controller's state is not yet advanced."""
+        """This tick's output for a step of ``dt`` s."""
         ...
 
     def settle(self) -> None:
         """Finish the step :meth:`command` began."""
         ...
+
+    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+        """:meth:`command`, then :meth:`settle`."""
+        ...
+
+    def land_detector(self, in_air: bool) -> None:
+        """The vehicle's land detector, every tick (PX4's position controller gates its
+        hover-thrust estimator on it)."""
+        ...
+
+    def standby(self, reference: Reference, yaw: float, thrust: float) -> Setpoint:
+        """What to stream while the vehicle is asked for OFFBOARD, before the first tick:
+        PX4 wants setpoints first. ``thrust`` holds the vehicle where it is (0 on the
+        ground, hover in the air)."""
+        ...
+
+
+class OuterLoop:
+    """What most controllers share: :meth:`step` is :meth:`command` then :meth:`settle`
+    (nothing to settle unless a controller says so), no use for the land detector, and
+    a level attitude at ``yaw`` to stand by with."""
+
+    def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+        raise NotImplementedError
+
+    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+        output = self.command(dt, state, reference)
+        self.settle()
+        return output
+
+    def settle(self) -> None:
+        return None
+
+    def land_detector(self, in_air: bool) -> None:
+        return None
+
+    def standby(self, reference: Reference, yaw: float, thrust: float) -> Setpoint:
+        return AttitudeThrustSetpoint(0.0, 0.0, yaw, thrust)
 
 
 @dataclass(frozen=True)
@@ -86,7 +117,7 @@ class MCPCCConfig:
         check_observer_input("MCPCC", self.observer_input)
 
 
-class MCPCCPositionController:
+class MCPCCPositionController(OuterLoop):
     """Position P (eq. 8–9) → HOD2 on ``v'_d`` (eq. 35–36) → observer → MCPCC (eq. 39)
     → desired attitude and thrust (eq. 3–4, DESIGN 3.2.5–6)."""
 
@@ -113,14 +144,8 @@ class MCPCCPositionController:
         self.hod.reset(v_ref)
         self.observer.reset(state.velocity)
 
-    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
-        output = self.command(dt, state, reference)
-        self.settle()
-        return output
-
     def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
-        """The first part of :meth:`step`: this tick's setpoint, from the observer's
-        estimate before it advances. The runtime hands it off before :meth:`settle`."""
+        """This tick's setpoint, from the observer's estimate before it advances."""
         v = state.velocity
         v_ref = self.k_p * (reference.position - state.position) + reference.velocity
         _, v_ref_rate = self.hod.step(dt, v_ref)
@@ -135,8 +160,8 @@ class MCPCCPositionController:
         return OuterLoopOutput(setpoint, OuterLoopInternals(f_hat, accel, v_ref, v_ref_rate))
 
     def settle(self) -> None:
-        """The rest of :meth:`step`: advance the observer on what this tick's
-        :meth:`command` applied (eq. 20–23 / 33), ready for the next one."""
+        """Advance the observer on what this tick's :meth:`command` applied
+        (eq. 20–23 / 33), ready for the next one."""
         assert self.unsettled is not None, "settle() follows command()"
         dt, state, setpoint, applied = self.unsettled
         self.unsettled = None

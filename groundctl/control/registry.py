@@ -12,6 +12,7 @@ from groundctl.control.baselines.nladrc import NLADRCConfig, NLADRCPositionContr
 from groundctl.control.baselines.nlmpc import NLMPCConfig, NLMPCPositionController
 from groundctl.control.baselines.px4_pid import PX4PIDConfig, PX4PIDPositionController
 from groundctl.control.observers import CFO2, IESO
+from groundctl.control.onboard import OnboardConfig, ReferenceStream
 from groundctl.control.outer import MCPCCConfig, MCPCCPositionController, OuterLoopController
 from groundctl.control.types import ConfigError, KnownModel, OutputLimits, vec3
 
@@ -34,6 +35,11 @@ class ControllerSpec:
     build: Callable[[Any, KnownModel, float], OuterLoopController]
     rate_hz: float = 100.0
     """Default outer-loop rate; faster where the published gains need it."""
+    onboard: bool = False
+    """The vehicle's own controller flies what is streamed (position setpoints, at the
+    fixed rate): nothing of groundctl's to check against the attitude loop."""
+    observer: bool = True
+    """Has a disturbance observer (its bandwidth is a tuning axis of its own)."""
 
 
 CONTROLLERS: dict[str, ControllerSpec] = {
@@ -69,9 +75,26 @@ CONTROLLERS: dict[str, ControllerSpec] = {
             "PX4's cascaded position/velocity PID, PX4 defaults",
             PX4PIDConfig,
             PX4PIDPositionController,
+            observer=False,
         ),
     )
 }
+"""groundctl's own outer-loop controllers: what the bench, campaigns and checks compare."""
+
+ONBOARD: dict[str, ControllerSpec] = {
+    "px4-position": ControllerSpec(
+        "px4-position",
+        "the autopilot's own position controller, fed the reference (PX4's mc_pos_control)",
+        OnboardConfig,
+        ReferenceStream,
+        onboard=True,
+        observer=False,
+    )
+}
+"""Controllers on the vehicle, flown from groundctl's reference (``groundctl fly``)."""
+
+FLIGHT_CONTROLLERS: dict[str, ControllerSpec] = CONTROLLERS | ONBOARD
+"""Every controller a flight can name."""
 
 
 ADDITIONS: dict[str, dict[str, str]] = {
@@ -92,9 +115,10 @@ def variant_label(name: str, config: Any) -> str:
 def controller_spec(name: str) -> ControllerSpec:
     """The spec for ``name``, or a ConfigError listing the known names."""
     try:
-        return CONTROLLERS[name]
+        return FLIGHT_CONTROLLERS[name]
     except KeyError:
-        raise ConfigError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}") from None
+        known = ", ".join(FLIGHT_CONTROLLERS)
+        raise ConfigError(f"unknown controller {name!r}; known: {known}") from None
 
 
 def _convert(field_type: Any, value: Any, where: str) -> Any:

@@ -30,7 +30,12 @@ import numpy.typing as npt
 
 from groundctl.control.attitude_loop import AttitudeLoopModel
 from groundctl.control.outer import OuterLoopController
-from groundctl.control.registry import make_controller, scaled_overrides, with_overrides
+from groundctl.control.registry import (
+    controller_spec,
+    make_controller,
+    scaled_overrides,
+    with_overrides,
+)
 from groundctl.control.rotations import quat_from_euler
 from groundctl.control.types import ConfigError, KnownModel, Reference, Vec, VehicleState
 
@@ -253,8 +258,8 @@ def loop_response(
             q if vehicle_tilts is None else quat_from_euler(0.0, float(vehicle_tilts[n]), 0.0)
         )
         state = VehicleState(hover + positions[n] * unit, velocities[n] * unit, q, q_vehicle)
-        sp = controller.step(dt, state, reference).setpoint
-        answer[n] = sp.pitch if horizontal else sp.thrust - model.hover_thrust
+        _, pitch, _, thrust = controller.step(dt, state, reference).setpoint.attitude_thrust()
+        answer[n] = pitch if horizontal else thrust - model.hover_thrust
     window = ticks >= settle
     phasors = _line_phasors(ticks[window], answer[window], omega)
     hold = np.exp(-0.5j * omega * dt) * np.sinc(omega * dt / (2.0 * math.pi))
@@ -406,7 +411,7 @@ def _fastest(
         return None if report is None else (overrides, report)
 
     def observer_floor(s: float) -> float:
-        return 1.0 if name == "px4-pid" else s
+        return s if controller_spec(name).observer else 1.0
 
     low, high = 0, len(FEEDBACK_SCALES)  # the first scale that meets: index in [low, high]
     found = None

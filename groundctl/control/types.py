@@ -7,8 +7,8 @@ Euler angles ZYX (yaw ψ, pitch θ, roll φ).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import TypeVar
+from dataclasses import dataclass, field, replace
+from typing import Literal, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -160,6 +160,45 @@ class AttitudeThrustSetpoint:
     tilt_limited: bool = False
     thrust_limited: bool = False
 
+    kind: Literal["attitude"] = field(default="attitude", init=False, repr=False)
+    """How the vehicle takes it: SET_ATTITUDE_TARGET, flown by its attitude loop."""
+
+    def attitude_thrust(self) -> tuple[float, float, float, float]:
+        """Roll, pitch, yaw (rad) and normalised thrust, as logged."""
+        return self.roll, self.pitch, self.yaw, self.thrust
+
+    def perturbed(self, d_roll: float, d_pitch: float, d_thrust: float) -> AttitudeThrustSetpoint:
+        """This setpoint with an excitation added (``groundctl identify``), thrust kept
+        in [0, 1]."""
+        thrust = min(max(self.thrust + d_thrust, 0.0), 1.0)
+        return replace(self, roll=self.roll + d_roll, pitch=self.pitch + d_pitch, thrust=thrust)
+
+
+@dataclass(frozen=True)
+class PositionVelocitySetpoint:
+    """What goes to PX4 as SET_POSITION_TARGET_LOCAL_NED: position (NED m), velocity
+    (NED m/s) and yaw (rad), flown by the autopilot's own position controller."""
+
+    position: Vec
+    velocity: Vec
+    yaw: float
+    tilt_limited: bool = False
+    thrust_limited: bool = False
+    kind: Literal["position"] = field(default="position", init=False, repr=False)
+    """How the vehicle takes it: flown by its own position controller."""
+
+    def attitude_thrust(self) -> tuple[float, float, float, float]:
+        """No attitude or thrust of groundctl's: NaN, as logged."""
+        return math.nan, math.nan, self.yaw, math.nan
+
+    def perturbed(self, d_roll: float, d_pitch: float, d_thrust: float) -> PositionVelocitySetpoint:
+        """An attitude excitation has nothing to act on here."""
+        raise ConfigError("an excitation needs attitude setpoints, not the autopilot's own")
+
+
+Setpoint = AttitudeThrustSetpoint | PositionVelocitySetpoint
+"""A setpoint of either kind: its ``kind`` says which the vehicle is sent."""
+
 
 @dataclass(frozen=True)
 class OuterLoopInternals:
@@ -182,5 +221,5 @@ class OuterLoopInternals:
 class OuterLoopOutput:
     """One outer-loop tick: the setpoint to send and the internals to log."""
 
-    setpoint: AttitudeThrustSetpoint
+    setpoint: Setpoint
     internals: OuterLoopInternals

@@ -69,7 +69,10 @@ class ReceiptListener:
     def on_datagram(self, data: bytes) -> None:
         receipt = receipts.decode(data)
         if receipt is None:
-            self.malformed += 1
+            if receipts.decode_command(data) is not None:
+                self.other += 1  # a command's receipt: the flight's log has the answer
+            else:
+                self.malformed += 1
             return
         if self.expected is None or self.on_match is None:
             self.other += 1

@@ -2,13 +2,18 @@
 snapshot kept current by MAVSDK's own callbacks, and the setpoint stream.
 
 Commands go through ``mavsdk.asyncio``. Telemetry and setpoints use MAVSDK's direct
-plugins: their callbacks run on MAVSDK's thread and only store the newest value, and
-``set_attitude`` is a non-blocking store-and-send, where the asyncio wrappers hop a
-thread pool (that stalled control ticks by 60–100 ms).
+plugins: ``set_attitude`` is a non-blocking store-and-send, where the asyncio wrappers hop
+a thread pool (that stalled control ticks by 60–100 ms). MAVSDK calls its callbacks on
+its own threads; each one reaches the link through one hand-off
+(``call_soon_threadsafe``) and is handled on the flight's event loop, so nothing of the
+flight is touched from MAVSDK's threads. The snapshot keeps its lock for readers on
+other threads (the console's screen).
 """
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import json
 import math
 import threading
@@ -20,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from groundctl.control.types import ConfigError, Vec
+from groundctl.control.types import ConfigError, Setpoint, Vec
+from groundctl.flight.core import VehicleStatus
 from groundctl.mocap.source import MocapStats, PoseSample
 from labspec.ranges import obeys
 
@@ -66,15 +72,22 @@ class TelemetrySnapshot:
     reports in SYS_STATUS.drop_rate_comm."""
 
 
+ATTITUDE_FRESH = 0.05
+"""s the autopilot's own attitude estimate counts as current (it streams at 200 Hz)."""
+
 TELEMETRY_COLUMNS = [
     "time", "mode", "armed", "in_air", "north", "east", "down", "v_north", "v_east", "v_down",
     "qw", "qx", "qy", "qz", "battery_v",
 ]  # fmt: skip
+"""telemetry.csv: a row per position update and per change of armed state, mode or land
+detector; ``time`` is s since the flight's log began, when the newest telemetry came."""
 
 
 class VehicleLink:
-    """One connected vehicle. ``on_event`` receives every ACK, denial, mode change and
-    STATUSTEXT as a line of text; ``on_position`` each position update's snapshot."""
+    """One connected vehicle. On the event loop :meth:`start` was called from,
+    ``on_event`` receives every ACK, denial, mode change and STATUSTEXT as a line of text,
+    ``on_position`` each position update's snapshot and ``on_status`` every change of
+    armed state, mode or land detector."""
 
     def __init__(
         self,
@@ -91,11 +104,13 @@ class VehicleLink:
         self.system = system
         self.on_event = on_event
         self.on_position = on_position
+        self.on_status: Callable[[], None] | None = None
         self.action = ActionAsync(system)
         self.offboard = OffboardAsync(system)
         self.param = ParamAsync(system)
         # the same plugin instance as offboard.start() checks for a setpoint
         self._setpoints = self.offboard._plugin
+        self.loop: asyncio.AbstractEventLoop | None = None
         self._telemetry = Telemetry(system._system)
         self._lock = threading.Lock()
         self._snapshot = TelemetrySnapshot()
@@ -110,12 +125,14 @@ class VehicleLink:
 
     # -- telemetry ---------------------------------------------------------------------
     def start(self) -> None:
-        """Subscribe; from here on :meth:`snapshot` follows the vehicle."""
+        """Subscribe, from the event loop that will handle what MAVSDK reports; from here
+        on :meth:`snapshot` follows the vehicle."""
+        self.loop = asyncio.get_running_loop()
         subscriptions: dict[str, Callable[[Any], None]] = {
             "position_velocity_ned": self._on_position,
             "attitude_quaternion": self._on_attitude,
             "armed": self._on_armed,
-            "in_air": lambda v: self._update(in_air=bool(v)),
+            "in_air": self._on_in_air,
             "flight_mode": self._on_mode,
             "battery": lambda b: self._update(
                 battery_voltage=float(b.voltage_v), battery_percent=float(b.remaining_percent)
@@ -156,7 +173,14 @@ class VehicleLink:
         self._update(uplink_loss=float(drop) / 10000.0)
 
     def _guarded(self, handler: Callable[[Any], None], data: Any) -> None:
-        try:  # an exception must not escape into MAVSDK's thread
+        """On MAVSDK's thread: hand ``data`` over to the event loop, where ``handler``
+        runs; nothing else happens here."""
+        if self.loop is not None:
+            with contextlib.suppress(RuntimeError):  # a closed loop: nobody listens any more
+                self.loop.call_soon_threadsafe(self._handle, handler, data)
+
+    def _handle(self, handler: Callable[[Any], None], data: Any) -> None:
+        try:  # one bad message must not end the flight
             handler(data)
         except Exception as err:
             self.on_event(f"telemetry callback failed: {err!r}")
@@ -177,14 +201,16 @@ class VehicleLink:
         position = [p.north_m, p.east_m, p.down_m]
         velocity = [v.north_m_s, v.east_m_s, v.down_m_s]
         if not (obeys("position", position) and obeys("velocity", velocity)):
-            self.refused += 1  # the pose source sees no new sample: it ages out
+            with self._lock:
+                self.refused += 1  # the pose source sees no new sample: it ages out
             return
         snapshot = self._update(
             position=np.array(position, dtype=np.float64),
             velocity=np.array(velocity, dtype=np.float64),
             position_time=now,
         )
-        self.position_arrivals.append(now)
+        with self._lock:
+            self.position_arrivals.append(now)
         if self.on_position is not None:
             self.on_position(snapshot)
 
@@ -192,7 +218,8 @@ class VehicleLink:
         quat = np.array([q.w, q.x, q.y, q.z], dtype=np.float64)
         norm = float(np.linalg.norm(quat))
         if not obeys("quaternion norm", norm):
-            self.refused += 1  # not an attitude: keep the last one (it ages out)
+            with self._lock:
+                self.refused += 1  # not an attitude: keep the last one (it ages out)
             return
         self._update(attitude=quat / norm, attitude_time=time.monotonic())
 
@@ -201,21 +228,39 @@ class VehicleLink:
         self._update(armed=bool(armed))
         if bool(armed) != before:
             self.on_event("armed" if armed else "disarmed")
+            self._changed()
 
     def _on_mode(self, mode: Any) -> None:
         before = self._snapshot.flight_mode
         self._update(flight_mode=mode.name)
         if mode.name != before:
             self.on_event(f"flight mode {mode.name}")
+            self._changed()
+
+    def _on_in_air(self, in_air: Any) -> None:
+        before = self._snapshot.in_air
+        self._update(in_air=bool(in_air))
+        if bool(in_air) != before:
+            self._changed()
+
+    def _changed(self) -> None:
+        if self.on_status is not None:
+            self.on_status()
+
+    def status(self, now: float) -> VehicleStatus:
+        """What the flight core hears of the vehicle at ``now``."""
+        s = self.snapshot()
+        attitude = s.attitude if now - s.attitude_time <= ATTITUDE_FRESH else None
+        return VehicleStatus(s.armed, s.flight_mode, s.in_air, now - s.received, attitude)
 
     def snapshot(self) -> TelemetrySnapshot:
         with self._lock:
             return self._snapshot
 
-    def regulated_attitude(self, now: float, max_age: float = 0.05) -> Vec | None:
-        """The autopilot's own attitude estimate if it is at most ``max_age`` s old."""
-        s = self.snapshot()
-        return s.attitude if now - s.attitude_time <= max_age else None
+    def arrivals(self) -> tuple[list[float], int]:
+        """The position updates' arrival times (the newest 512) and the values refused."""
+        with self._lock:
+            return list(self.position_arrivals), self.refused
 
     async def stream_attitude(self, rate_hz: float = 200.0) -> CommandResult:
         """Ask for ATTITUDE_QUATERNION at ``rate_hz`` (PX4's onboard default is 50 Hz):
@@ -322,25 +367,34 @@ class VehicleLink:
         )
         self.on_event(f"global origin set: {lat_deg:.7f}, {lon_deg:.7f}, {alt_m:.1f} m")
 
-    def send_position_velocity(self, position: Vec, velocity: Vec, yaw: float) -> None:
-        """Position + velocity setpoint (NED m, m/s; yaw rad) for the autopilot's own
-        position controller; MAVSDK re-sends it at 20 Hz."""
-        from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
+    def send(self, setpoint: Setpoint) -> None:
+        """Hand ``setpoint`` to MAVSDK, which re-sends it at 20 Hz until the next one or
+        :meth:`release_setpoints`: an attitude + normalised thrust (SET_ATTITUDE_TARGET),
+        or a position + velocity for the autopilot's own position controller."""
+        from mavsdk.plugins.offboard import Attitude, PositionNedYaw, VelocityNedYaw
 
-        n, e, d = (float(v) for v in position)
-        vn, ve, vd = (float(v) for v in velocity)
-        yaw_deg = math.degrees(yaw)
-        self._setpoints.set_position_velocity_ned(
-            PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg)
-        )
-
-    def send_attitude(self, roll: float, pitch: float, yaw: float, thrust: float) -> None:
-        """Attitude (rad) + normalised thrust setpoint; MAVSDK re-sends it at 20 Hz."""
-        from mavsdk.plugins.offboard import Attitude
-
+        if setpoint.kind == "position":
+            n, e, d = (float(v) for v in setpoint.position)
+            vn, ve, vd = (float(v) for v in setpoint.velocity)
+            yaw_deg = math.degrees(setpoint.yaw)
+            self._setpoints.set_position_velocity_ned(
+                PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg)
+            )
+            return
+        roll, pitch, yaw = setpoint.roll, setpoint.pitch, setpoint.yaw
         self._setpoints.set_attitude(
-            Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust)
+            Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), setpoint.thrust)
         )
+
+    def release_setpoints(self) -> None:
+        """Stop the setpoint stream at once, MAVSDK's re-sending too, and send nothing:
+        no mode change, no command (MAVSDK's own ``offboard.stop()`` asks for Hold). The
+        offboard plugin is dropped and a fresh one takes its place for later flights."""
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+
+        self._setpoints.destroy()
+        self.offboard = OffboardAsync(self.system)
+        self._setpoints = self.offboard._plugin
 
 
 class TelemetryPoseSource:
@@ -372,26 +426,24 @@ class TelemetryPoseSource:
 
     def stats(self) -> MocapStats:
         now = time.monotonic()
-        recent = [t for t in list(self.link.position_arrivals) if now - t <= 1.0]
+        arrivals, refused = self.link.arrivals()
+        recent = [t for t in arrivals if now - t <= 1.0]
         gaps = np.diff(recent) if len(recent) > 2 else np.zeros(0)
         rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 2 else 0.0
         return MocapStats(
-            received=len(self.link.position_arrivals),
+            received=len(arrivals),
             rate_hz=float(rate),
             age=now - self.link.snapshot().position_time,
             jitter=float(np.std(gaps)) if len(gaps) else 0.0,
             dropouts=0,
             lost=0,
             malformed=0,
-            refused=self.link.refused,
+            refused=refused,
         )
 
     def on_pose(self, listener: Callable[[PoseSample], None]) -> Callable[[], None]:
         """Not offered: the control loop ticks on its own timer with this source."""
         raise ConfigError("ticking on new poses needs a mocap pose source (--tick fixed)")
-
-    def rehearse(self) -> None:
-        """Nothing: poses come from MAVSDK's telemetry, decoded on its own thread."""
 
     async def stop(self) -> None:
         return None

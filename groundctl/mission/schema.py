@@ -47,6 +47,11 @@ class MissionError(ValueError):
     """A mission that must not be flown; the message names file, line and field."""
 
 
+RETAKE_MODES = ("HOLD", "POSCTL", "ALTCTL")
+"""Modes a mission may re-take control from (``[guard] retake``): a pause by a ground
+station or a pilot. Never Land or Return: PX4's own failsafes use them."""
+
+
 @dataclass(frozen=True)
 class GuardLimits:
     geofence_min: tuple[float, float, float] = (-5.0, -5.0, -4.0)
@@ -69,6 +74,13 @@ class GuardLimits:
     separate process sees the same stalls); PX4's own offboard-loss timeout is 1 s."""
     land_after_hold: float = 2.0
     """s in hold before the guard lands."""
+    ground_contact: float = 0.5
+    """s the vehicle may report itself on the ground, having been in the air, inside the
+    mission's tracking window before the guard calls it a crash."""
+    retake: tuple[str, ...] = ()
+    """Modes (of :data:`RETAKE_MODES`) another source may switch the vehicle to without
+    ending groundctl's authority: groundctl asks for OFFBOARD again and flies on. Off by
+    default: any mode change groundctl did not ask for hands the vehicle over."""
 
 
 @dataclass(frozen=True)
@@ -396,7 +408,13 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     reader.only("guard", guard_data, guard_fields)
     guard_values: dict[str, Any] = {}
     for key, value in guard_data.items():
-        if isinstance(value, list):
+        if key == "retake":
+            if not (isinstance(value, list) and all(v in RETAKE_MODES for v in value)):
+                raise reader.fail(
+                    f"must be a list of modes from {', '.join(RETAKE_MODES)}", key, "guard"
+                )
+            guard_values[key] = tuple(value)
+        elif isinstance(value, list):
             guard_values[key] = tuple(reader.vector("guard", guard_data, key, len(value)))
         else:
             guard_values[key] = reader.number("guard", guard_data, key, positive=False)

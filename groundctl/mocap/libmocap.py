@@ -144,8 +144,5 @@ class MotionCaptureSource:
     def on_pose(self, listener: Callable[[PoseSample], None]) -> Callable[[], None]:
         return self.tracker.subscribe(listener)
 
-    def rehearse(self) -> None:
-        """Nothing: libmotioncapture decodes on its own thread, off the loop's."""
-
     async def stop(self) -> None:
         self.running = False  # the worker ends after its next frame (it cannot be woken)

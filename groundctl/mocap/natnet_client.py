@@ -57,9 +57,6 @@ class NatNetSource:
         self.convention = convention or FrameConvention("motive-y-up")
         self.interface = interface
         self.tracker = PoseTracker(self.body, velocity_cutoff_hz)
-        self.understudy = PoseTracker(self.body, velocity_cutoff_hz)
-        """Where :meth:`rehearse` puts the last frame again: read by nobody."""
-        self.last_payload: bytes | None = None
         self.info: natnet.ServerInfo | None = None
         self.names: dict[int, str] = {}
         self.body_id: int | None = None
@@ -165,7 +162,7 @@ class NatNetSource:
             self.tracker.malformed()
             return
         if message == natnet.NAT_FRAMEOFDATA:
-            self._on_frame(payload, self.tracker)
+            self._on_frame(payload)
         elif self._replies is None or self._replies.full():
             self.replies_dropped += 1
         else:
@@ -180,19 +177,18 @@ class NatNetSource:
         if message != natnet.NAT_FRAMEOFDATA:
             self.tracker.malformed()
             return
-        self._on_frame(payload, self.tracker)
+        self._on_frame(payload)
 
-    def _on_frame(self, payload: bytes, tracker: PoseTracker) -> None:
+    def _on_frame(self, payload: bytes) -> None:
         received = time.monotonic()
         try:
             frame = natnet.decode_frame(payload)
         except natnet.NatNetError:
-            tracker.malformed()
+            self.tracker.malformed()
             return
         body = next((b for b in frame.bodies if b.id == self.body_id), None)
         if body is None:
             return
-        self.last_payload = payload
         qx, qy, qz, qw = body.quaternion
         valid = body.tracking_valid
         if valid:  # the tracker refuses, and counts, a pose outside labspec.ranges
@@ -205,7 +201,9 @@ class NatNetSource:
             position, attitude = np.full(3, np.nan), np.array([1.0, 0.0, 0.0, 0.0])
         assert self.info is not None
         latency = (frame.transmit - frame.camera_mid_exposure) / self.info.clock_frequency
-        tracker.add(position, attitude, valid, received, frame.timestamp, latency, frame.number)
+        self.tracker.add(
+            position, attitude, valid, received, frame.timestamp, latency, frame.number
+        )
 
     # -- MocapSource -----------------------------------------------------------------------
     def latest(self) -> PoseSample | None:
@@ -216,10 +214,6 @@ class NatNetSource:
 
     def on_pose(self, listener: Callable[[PoseSample], None]) -> Callable[[], None]:
         return self.tracker.subscribe(listener)
-
-    def rehearse(self) -> None:
-        if self.last_payload is not None:
-            self._on_frame(self.last_payload, self.understudy)
 
 
 def parse_url(url: str) -> tuple[str, str, int | None]:

@@ -185,10 +185,4 @@ class MocapSource(Protocol):
         loop's tick on mocap); returns what unsubscribes it."""
         ...
 
-    def rehearse(self) -> None:
-        """Decode and map the last frame again into a tracker nobody reads, so the next
-        frame's way to the loop runs warm (:class:`groundctl.runtime.timing.Rehearsal`);
-        nothing where decoding is not on the loop's thread."""
-        ...
-
     async def stop(self) -> None: ...

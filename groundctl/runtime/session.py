@@ -20,6 +20,7 @@ from typing import Any, TextIO
 
 from groundctl.control import stability
 from groundctl.control.types import KnownModel
+from groundctl.flight.core import TickRow
 from groundctl.link.vehicle import TelemetryPoseSource, VehicleLink
 from groundctl.link.vision import VisionForwarder
 from groundctl.mission.schema import Mission
@@ -30,7 +31,6 @@ from groundctl.runtime.flight import (
     FlightControls,
     FlightOptions,
     FlightResult,
-    TickRecord,
     fly,
 )
 
@@ -266,9 +266,11 @@ class ProgressLine:
         self.worst_late = 0.0
         self.last_tick = time.monotonic()
 
-    def __call__(self, tick: TickRecord) -> None:
-        t, total, sample, reference = tick.t, tick.duration, tick.sample, tick.reference
+    def __call__(self, tick: TickRow, total: float) -> None:
+        t, sample, reference = tick.t, tick.sample, tick.reference
         rate = tick.pose_rate
+        if sample is None:
+            return
         now = time.monotonic()
         self.worst_late = max(self.worst_late, now - self.last_tick)
         self.last_tick = now
@@ -309,8 +311,6 @@ class FlightSetup:
     force: bool = False
     tick: str = "auto"
     """How the control loop is driven (:attr:`FlightOptions.tick`)."""
-    rehearse: bool = True
-    """:attr:`FlightOptions.rehearse`."""
 
 
 def known_vehicle(mission: Mission, setup: FlightSetup) -> tuple[KnownModel, VehicleModel | None]:
@@ -333,7 +333,7 @@ def fly_command(
     excitation: Callable[[float], tuple[float, float, float]] | None = None,
 ) -> list[FlightResult]:
     """Fly ``mission`` once per controller; Ctrl-C aborts the current flight (hold, then
-    land) and skips the rest."""
+    land; after a yield it quits, sending nothing) and skips the rest, as does a yield."""
     model, vehicle_file = known_vehicle(mission, setup)
     loop_model = vehicle_file.attitude_loop if vehicle_file is not None else None
     if vehicle_file is not None:
@@ -350,7 +350,7 @@ def fly_command(
         loop = asyncio.get_running_loop()
 
         def on_interrupt() -> None:
-            print("  Ctrl-C: abort: hold, then land", file=out, flush=True)
+            print("  Ctrl-C: abort", file=out, flush=True)
             controls.abort.set()
 
         loop.add_signal_handler(signal.SIGINT, on_interrupt)
@@ -359,7 +359,7 @@ def fly_command(
             options = FlightOptions(
                 name, setup.position_source, apply_disturbances=setup.sim,
                 excitation=excitation, attitude_loop=loop_model, force=setup.force,
-                tick=setup.tick, receipts_port=receipts, rehearse=setup.rehearse,
+                tick=setup.tick, receipts_port=receipts,
             )  # fmt: skip
             return await run_flight(
                 mission, model, link_url, pose_url, setup.log_root, options,
@@ -379,6 +379,6 @@ def fly_command(
         else:
             result = asyncio.run(one(name, setup.connect_url, setup.mocap_url, None))
         results.append(result)
-        if result.reason == "operator abort":
+        if result.outcome.kind == "aborted" or result.yielded:
             break
     return results

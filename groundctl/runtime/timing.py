@@ -1,12 +1,13 @@
 """When the control loop runs: precisely at fixed deadlines, or the moment a new pose
-arrives (with the pose's path rehearsed just before it is due).
+arrives.
 
 asyncio's own timers are not precise enough for a 100 Hz loop: the event loop waits in
 ``epoll`` with its timeout rounded up to the millisecond, so a bare ``asyncio.sleep``
 deadline loop runs 1–1.5 ms late at the median. :class:`DeadlineTimer` sleeps in a
 thread (``nanosleep``) and wakes the loop through its self-pipe, which ``epoll`` answers
-at once, a little ahead of the deadline. :class:`PoseWakeup` resolves a waiting tick
-from the pose source's own callback, on the event loop or from the source's thread.
+at once, a little ahead of the deadline. :class:`PoseTicks` runs a tick inside the pose
+source's own callback, on the event loop (a pose decoded on another thread hops over
+first).
 """
 
 from __future__ import annotations
@@ -19,11 +20,6 @@ from collections.abc import Callable
 from typing import Any
 
 from groundctl.mocap.source import PoseSample
-
-REHEARSAL_LEAD = 0.0015
-"""s before the next pose is due that :class:`Rehearsal` runs: asyncio's timers fire up
-to a millisecond late (``epoll``'s timeout is rounded up), so it still runs before a
-pose that is on time, within about a millisecond of it."""
 
 
 def _resolve(future: asyncio.Future[Any], value: Any) -> None:
@@ -101,24 +97,20 @@ class DeadlineTimer:
             self._thread.join(timeout=1.0)
 
 
-class PoseWakeup:
-    """Called by the pose source for every sample; :meth:`wait` returns as soon as a
-    valid one has arrived since the last call (True), or after ``timeout`` (False).
-
-    ``on_pose`` runs on the loop's thread for a valid pose that finds :meth:`wait`
-    waiting, before the waiter wakes: the tick's work up to its hand-off, without the
-    hop to the waiting task. A pose that comes while the last is still handled only
-    leaves the wake-up set."""
+class PoseTicks:
+    """The pose source's listener: ``on_pose`` runs for every valid pose the moment it
+    arrives, on the loop's thread, with nothing between the datagram and the tick; an
+    exception there is kept and raised by :meth:`wait`. :meth:`wait` returns True once a
+    pose has come since the last call, False after ``timeout`` without one."""
 
     def __init__(
-        self,
-        loop: asyncio.AbstractEventLoop,
-        on_pose: Callable[[PoseSample], None] | None = None,
+        self, loop: asyncio.AbstractEventLoop, on_pose: Callable[[PoseSample], None]
     ) -> None:
         self.loop = loop
         self.on_pose = on_pose
         self.owner = threading.get_ident()
         self.arrived = False
+        self.failure: Exception | None = None
         self.waiter: asyncio.Future[bool] | None = None
 
     def __call__(self, sample: PoseSample) -> None:
@@ -131,71 +123,25 @@ class PoseWakeup:
                 self.loop.call_soon_threadsafe(self._arrive, sample)
 
     def _arrive(self, sample: PoseSample) -> None:
-        if self.waiter is not None and not self.waiter.done():
-            if self.on_pose is not None:
+        if self.failure is None:
+            try:
                 self.on_pose(sample)
-            self.waiter.set_result(True)
-        else:
-            self.arrived = True
+            except Exception as err:  # raised in the flight's task, where it is handled
+                self.failure = err
+        self.arrived = True
+        if self.waiter is not None:
+            _resolve(self.waiter, True)
 
     async def wait(self, timeout: float) -> bool:
-        if self.arrived:
-            self.arrived = False
-            return True
-        self.waiter = self.loop.create_future()
-        expiry = self.loop.call_later(timeout, _resolve, self.waiter, False)
-        try:
-            return await self.waiter
-        finally:
-            expiry.cancel()
-            self.waiter = None
-
-
-class Rehearsal:
-    """Runs ``rehearse`` once a pose period after the last pose, ``lead`` s before the
-    next is due, unless that pose comes first (:meth:`cancel`).
-
-    On a virtual machine code that last ran a pose period ago (8 ms) runs several times
-    slower than code that ran a millisecond ago: its caches are cold. ``rehearse`` goes
-    over the pose's path (decode, frame map, guard, reference, controller) with copies
-    whose results nobody reads, so the pose itself then runs warm. One that raises
-    ends the rehearsals (``on_failure`` is told); the flight goes on without them."""
-
-    def __init__(
-        self,
-        loop: asyncio.AbstractEventLoop,
-        rehearse: Callable[[], None],
-        on_failure: Callable[[Exception], None],
-        lead: float = REHEARSAL_LEAD,
-    ) -> None:
-        self.loop = loop
-        self.rehearse = rehearse
-        self.on_failure = on_failure
-        self.lead = lead
-        self.pending: asyncio.TimerHandle | None = None
-        self.count = 0
-        """Rehearsals run."""
-        self.failed = False
-
-    def after_pose(self, received: float, period: float) -> None:
-        """Rehearse for the pose due ``period`` s after one received at ``received``
-        (monotonic s); not when the period is unknown or the time already past."""
-        self.cancel()
-        delay = received + period - self.lead - time.monotonic()
-        if not self.failed and period > 0 and 0 < delay < period:
-            self.pending = self.loop.call_later(delay, self._run)
-
-    def cancel(self) -> None:
-        """The pose came (or the flight ends): no rehearsal for it."""
-        if self.pending is not None:
-            self.pending.cancel()
-            self.pending = None
-
-    def _run(self) -> None:
-        self.pending = None
-        self.count += 1
-        try:
-            self.rehearse()
-        except Exception as err:  # the copies failing must not end the flight
-            self.failed = True
-            self.on_failure(err)
+        if not self.arrived and self.failure is None:
+            self.waiter = self.loop.create_future()
+            expiry = self.loop.call_later(timeout, _resolve, self.waiter, False)
+            try:
+                await self.waiter
+            finally:
+                expiry.cancel()
+                self.waiter = None
+        if self.failure is not None:
+            raise self.failure
+        came, self.arrived = self.arrived, False
+        return came

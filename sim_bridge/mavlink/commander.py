@@ -52,6 +52,13 @@ class Commander:
         self.touchdown_at: float | None = None
         self.in_air_since_arming = False
         self.failsafe: str | None = None
+        self.last_manual = -math.inf
+
+    def airborne(self, t: float) -> None:
+        """The vehicle starts in the air (a simulation begun in hover): armed, holding."""
+        self.armed = True
+        self.armed_at = t
+        self.in_air_since_arming = True
 
     def say(self, severity: int, text: str) -> None:
         self.messages.append((severity, text))
@@ -65,6 +72,17 @@ class Commander:
         """PX4's ``ocm.timestamp + COM_OF_LOSS_T > now``."""
         return self.last_offboard_signal + self.params["COM_OF_LOSS_T"] > t
 
+    # -- manual control ------------------------------------------------------------------
+    def manual_signal(self, t: float) -> None:
+        """MANUAL_CONTROL arrived (a ground station's joystick, or an RC through it)."""
+        self.last_manual = t
+
+    def manual_available(self, t: float) -> bool:
+        """A manual control input PX4 takes (``COM_RC_IN_MODE`` 1–3: MAVLink's joystick)
+        within ``COM_RC_LOSS_T``: the manual modes are possible."""
+        takes_joystick = int(self.params["COM_RC_IN_MODE"]) in (1, 2, 3)
+        return takes_joystick and self.last_manual + self.params["COM_RC_LOSS_T"] > t
+
     # -- commands ----------------------------------------------------------------------
     def request_mode(self, mode: FlightMode, t: float, health: Health) -> int:
         """DO_SET_MODE: ACCEPTED, or TEMPORARILY_REJECTED with the reason said."""
@@ -73,7 +91,7 @@ class Commander:
             return DENIED
         if mode == self.mode:
             return ACCEPTED
-        if mode.main in modes.NEEDS_RC:
+        if mode.main in modes.NEEDS_RC and not self.manual_available(t):
             self.say(CRITICAL, f"Switching to {mode.name} is not possible: no RC")
             return TEMPORARILY_REJECTED
         if mode == modes.OFFBOARD_MODE and not self.offboard_available(t):
@@ -157,6 +175,10 @@ class Commander:
             return
         if self.mode == modes.OFFBOARD_MODE and not self.offboard_available(t):
             self._offboard_lost(t, landed)
+        elif self.mode.main in modes.NEEDS_RC and not self.manual_available(t):
+            self.failsafe = "manual control lost"
+            self.say(CRITICAL, "Failsafe: manual control lost, AUTO.LOITER")
+            self.set_mode(modes.HOLD)
 
     def _offboard_lost(self, t: float, landed: bool) -> None:
         action = int(self.params["COM_OBL_RC_ACT"])
@@ -169,8 +191,8 @@ class Commander:
             self.disarm(t, landed, force=True, reason="offboard loss")
             return
         target = OFFBOARD_LOSS_ACTIONS.get(action, modes.HOLD)
-        if target.main in modes.NEEDS_RC:  # no manual control here: PX4 falls back to Hold
-            target = modes.HOLD
+        if target.main in modes.NEEDS_RC and not self.manual_available(t):
+            target = modes.HOLD  # no manual control: PX4 falls back to Hold
         self.failsafe = "offboard signal lost"
         self.say(CRITICAL, f"Failsafe: offboard signal lost, {target.name}")
         self.set_mode(target)

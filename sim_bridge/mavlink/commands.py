@@ -28,10 +28,12 @@ MIN_INTERVAL_US, MAX_INTERVAL_US = 1000.0, 1.0e8
 
 class CommandHandling:
     """Mixin of :class:`~sim_bridge.mavlink.vehicle.PX4Vehicle`: the handlers are looked
-    up in its ``_COMMANDS``; they use its ``commander``, ``sim``, ``estimate`` and the
-    stream builders (``_BUILDERS``)."""
+    up in its ``_COMMANDS``; they go to its ``autopilot`` and the stream builders
+    (``_BUILDERS``)."""
 
     def _on_command(self, link: Link, msg: Any) -> None:
+        if self.receipts is not None:
+            self.receipts.send_command(getattr(msg, "received_at", math.nan), msg)
         command = msg.command
         params = [msg.param1, msg.param2, msg.param3, msg.param4]
         if msg.get_type() == "COMMAND_INT":
@@ -63,60 +65,29 @@ class CommandHandling:
         return self._request_mode(mode)
 
     def _request_mode(self, mode: FlightMode) -> int:
-        previous = self.commander.mode
-        if mode == modes.TAKEOFF:
-            self._prepare_takeoff(math.nan)
-        result = self.commander.request_mode(mode, self.sim.time, self._health())
-        if result == ACCEPTED and previous != self.commander.mode:
-            if mode in (modes.HOLD, modes.POSITION):
-                self._enter_hold()
-            if mode == modes.LAND:
-                self._enter_hold()
-                self.reference_z = self.estimate.position[2]
-            if mode == modes.OFFBOARD_MODE:
-                self.offboard_reference = None
-                self.rate_attitude = None
-        return result
-
-    def _prepare_takeoff(self, amsl: float) -> None:
-        home_alt = self.options.home[2]
-        altitude = amsl - home_alt if math.isfinite(amsl) else self.params["MIS_TAKEOFF_ALT"]
-        self.takeoff_altitude = max(altitude, 0.5)
-        self._enter_hold()
-        self.reference_z = self.estimate.position[2]
+        return self.autopilot.request_mode(mode)
 
     def _cmd_arm(self, link: Link, p: list[float]) -> int:
         force = math.isfinite(p[1]) and round(p[1]) == FORCE_MAGIC
         if p[0] == 1.0:
-            result = self.commander.arm(self.sim.time, self._health(), force)
-        elif p[0] == 0.0:
-            result = self.commander.disarm(
-                self.sim.time, self.sim.landed, force, "commanded" if not force else "killed"
-            )
-        else:
-            return DENIED
-        self.sim.armed = self.commander.armed
-        if (
-            result == ACCEPTED
-            and self.commander.armed
-            and self.commander.mode != modes.OFFBOARD_MODE
-        ):
-            self._enter_hold()
-        return result
+            return self.autopilot.arm(force)
+        if p[0] == 0.0:
+            return self.autopilot.disarm(force)
+        return DENIED
 
     def _cmd_takeoff(self, link: Link, p: list[float]) -> int:
         if not self.commander.armed:
             self.commander.say(CRITICAL, "Takeoff denied: disarmed")
             return DENIED
+        altitude = self.params["MIS_TAKEOFF_ALT"]
         if math.isfinite(p[6]):
+            altitude = p[6] - self.options.home[2]
             try:
-                check("position", p[6] - self.options.home[2], "Takeoff altitude")
+                check("position", altitude, "Takeoff altitude")
             except OutOfRangeError as err:
                 self._refuse(err.reason)
                 return DENIED
-        self._prepare_takeoff(p[6])
-        result = self.commander.request_mode(modes.TAKEOFF, self.sim.time, self._health())
-        return result
+        return self.autopilot.takeoff(altitude)
 
     def _cmd_land(self, link: Link, p: list[float]) -> int:
         return self._request_mode(modes.LAND)

@@ -76,4 +76,6 @@ POSITION = FlightMode(POSCTL)
 OFFBOARD_MODE = FlightMode(OFFBOARD)
 
 NEEDS_RC = frozenset({MANUAL, ALTCTL, POSCTL, ACRO, STABILIZED})
-"""Modes PX4 refuses without a manual control input (this vehicle has none)."""
+"""Modes PX4 refuses without a manual control input (MANUAL_CONTROL, when
+``COM_RC_IN_MODE`` takes it; sim-bridge holds the position where one is entered, as with
+centred sticks)."""

@@ -66,7 +66,7 @@ class ParameterService:
             self.inner_config = config
             self.sim.gains = gains
         if name in ("MPC_THR_HOVER", "MPC_TILTMAX_AIR"):
-            self.controller = None  # rebuilt with the new values when next needed
+            self.autopilot.controller = None  # rebuilt with the new values when next needed
         if name in DISTURBANCE_PARAMS:
             self._apply_disturbance_param(name)
         if name == "SIM_MOCAP_ON" and self.mocap is not None:

@@ -11,7 +11,8 @@ acceleration, 10 yaw, 11 yaw rate ignored.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -37,6 +38,7 @@ class AttitudeTarget:
     """rad/s; ignored components are 0."""
     thrust: float | None
     """Normalised [0, 1]; None when the message carried none."""
+    kind: Literal["attitude"] = field(default="attitude", init=False, repr=False)
 
     @property
     def proof_of_life(self) -> bool:
@@ -50,6 +52,7 @@ class PositionTarget:
     acceleration: Vec | None
     yaw: float | None
     yaw_rate: float | None
+    kind: Literal["position"] = field(default="position", init=False, repr=False)
 
     proof_of_life = True
 

@@ -1,12 +1,12 @@
-"""The simulated vehicle as a PX4 on the wire (DESIGN 5.4): pymavlink endpoints, the
-commander, the navigator that flies Hold / Takeoff / Land / RTL with PX4's own position
-controller, offboard setpoints, telemetry streams, parameters, external vision.
+"""The simulated vehicle as a PX4 on the wire (DESIGN 5.4): pymavlink endpoints around
+the autopilot (:class:`sim_bridge.autopilot.Autopilot`: commander, navigator, offboard
+targets, estimate), telemetry streams, parameters, external vision.
 
 This is the I/O shell around the pure parts (:mod:`sim_bridge.sim`,
-:mod:`.commander`, :mod:`.setpoints`, :mod:`.estimator`, :mod:`labspec.px4_params`); each
-concern of the wire has its own file: :mod:`.wire` (links), :mod:`.commands`,
-:mod:`.param_service`, :mod:`.streams`, :mod:`.offboard` and :mod:`.navigator`, mixed
-into :class:`PX4Vehicle` here, which keeps the loop, the dispatch and the refusals.
+:mod:`sim_bridge.autopilot`, :mod:`.setpoints`, :mod:`labspec.px4_params`); each concern
+of the wire has its own file: :mod:`.wire` (links), :mod:`.commands`,
+:mod:`.param_service` and :mod:`.streams`, mixed into :class:`PX4Vehicle` here, which
+keeps the loop, the dispatch and the refusals.
 """
 
 from __future__ import annotations
@@ -21,18 +21,19 @@ from typing import Any, ClassVar
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from groundctl.control.rotations import euler_from_quat, quat_from_euler
 from groundctl.control.types import ConfigError
 from labspec.px4_params import DISTURBANCE_PARAMS, PARAM_BY_NAME, ParamTable
 from labspec.ranges import OutOfRangeError, check, unit_quaternion
-from sim_bridge.mavlink import modes
-from sim_bridge.mavlink.commander import CRITICAL, WARNING, Commander, Health
+from sim_bridge.autopilot import TICK, Autopilot
+from sim_bridge.mavlink.commander import WARNING, Commander, Health
 from sim_bridge.mavlink.commands import CommandHandling
 from sim_bridge.mavlink.estimator import Estimate, PositionEstimator, VisionSample
-from sim_bridge.mavlink.navigator import TICK, Navigator
-from sim_bridge.mavlink.offboard import OffboardRules
 from sim_bridge.mavlink.param_service import ParameterService
-from sim_bridge.mavlink.setpoints import AttitudeTarget, PositionTarget, SetpointError
+from sim_bridge.mavlink.setpoints import (
+    SetpointError,
+    attitude_target,
+    position_target,
+)
 from sim_bridge.mavlink.streams import NORMAL_RATES, ONBOARD_RATES, TelemetryStreams
 from sim_bridge.mavlink.wire import Link, ReceiptSender
 from sim_bridge.mocap.server import MocapOptions, NatNetServer
@@ -73,7 +74,7 @@ class VehicleOptions:
             raise ConfigError(f"home must be latitude, longitude, altitude; got {self.home!r}")
 
 
-class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, TelemetryStreams):
+class PX4Vehicle(CommandHandling, ParameterService, TelemetryStreams):
     """The simulated quadrotor, looking like PX4 SITL to MAVSDK, MAVProxy and QGC."""
 
     def __init__(self, options: VehicleOptions) -> None:
@@ -83,11 +84,8 @@ class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, Te
         # heartbeat is not followed by a silence of several seconds.
         Simulation(options.simulation, record=False).advance(SLICE)
         self.sim = Simulation(options.simulation, record=False)
-        self.sim.armed = False
         self.vehicle = options.simulation.vehicle
-        self.model = self.vehicle.known_model()
-        self.commander = Commander(self.params)
-        self.estimator = PositionEstimator(options.seed)
+        self.autopilot = Autopilot(self.sim, self.params, options.seed)
         self.links = [Link(options.api_url, ONBOARD_RATES, "api")]
         if options.gcs_url:
             self.links.append(Link(options.gcs_url, NORMAL_RATES, "gcs"))
@@ -101,23 +99,6 @@ class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, Te
         for name in DISTURBANCE_PARAMS:
             if self.params[name] != PARAM_BY_NAME[name].default:
                 self._apply_disturbance_param(name)
-        self.estimate = self._estimate()
-        self.controller: Any = None
-        self.controller_active = False
-        self.hold_point = self.estimate.position.copy()
-        self.hold_yaw = self._yaw()
-        self.takeoff_altitude = 0.0
-        self.reference_z = 0.0
-        self.offboard: AttitudeTarget | PositionTarget | None = None
-        self.offboard_reference: Vec | None = None
-        self.rate_attitude: Vec | None = None
-        self.last_setpoint = Setpoint(quat_from_euler(0.0, 0.0, self.hold_yaw), 0.0)
-        self.last_attitude_target: tuple[int, Vec, Vec, float] = (
-            0,
-            np.array([1.0, 0, 0, 0]),
-            np.zeros(3),
-            0.0,
-        )
         self.previous_velocity = np.zeros(3)
         self.acceleration = np.zeros(3)
         self.next_tick = 0.0
@@ -132,66 +113,54 @@ class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, Te
         self.odometry_mocap_ignored = 0
         self._after_ack: list[Any] = []
 
-    # -- state -------------------------------------------------------------------------
+    # -- the autopilot's state, as the wire reads it -------------------------------------
     @property
     def time(self) -> float:
         return self.sim.time
 
-    def _yaw(self) -> float:
-        return euler_from_quat(self.sim.x[6:10])[2]
+    @property
+    def commander(self) -> Commander:
+        return self.autopilot.commander
 
-    def _estimate(self) -> Estimate:
-        return self.estimator.estimate(
-            self.sim.time,
-            self.sim.origin_position(),
-            self.sim.origin_velocity(),
-            int(self.params["EKF2_EV_CTRL"]),
-            self.params["EKF2_EV_DELAY"],
-        )
+    @property
+    def estimator(self) -> PositionEstimator:
+        return self.autopilot.estimator
+
+    @property
+    def estimate(self) -> Estimate:
+        return self.autopilot.estimate
+
+    @property
+    def last_setpoint(self) -> Setpoint:
+        return self.autopilot.last_setpoint
+
+    def _yaw(self) -> float:
+        return self.autopilot.yaw()
 
     def _health(self) -> Health:
-        roll, pitch, _ = euler_from_quat(self.sim.x[6:10])
-        tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))))
-        return Health(self.estimate.valid, tilt, self.sim.landed)
+        return self.autopilot.health()
 
-    # -- flying ------------------------------------------------------------------------
+    # -- offboard setpoints --------------------------------------------------------------
+    def _on_attitude_target(self, link: Link, msg: Any) -> None:
+        rates = [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate]
+        thrust_body = list(getattr(msg, "thrust_body", (0.0, 0.0, 0.0)))
+        target = attitude_target(msg.type_mask, list(msg.q), rates, msg.thrust, thrust_body)
+        if not target.proof_of_life:
+            link.stats.rejected += 1
+            return
+        if self.receipts is not None:
+            self.receipts.send(getattr(msg, "received_at", math.nan), msg.q, msg.thrust)
+        self.autopilot.attitude_target(target)
 
-    def _tick(self) -> None:
-        """100 Hz: estimate, commander, and the setpoint for the next 10 ms."""
-        t = self.sim.time
-        self.estimate = self._estimate()
-        before = self.commander.mode
-        was_armed = self.commander.armed
-        self.commander.update(t, self.sim.landed)
-        if self.commander.mode != before and self.commander.mode in (modes.HOLD, modes.POSITION):
-            self._enter_hold()
-        if self.commander.mode == modes.LAND and before != modes.LAND:
-            self._enter_hold()
-            self.reference_z = self.estimate.position[2]
-        if (
-            self.commander.armed
-            and not self.estimate.valid
-            and not self.sim.landed
-            and self.commander.mode not in (modes.OFFBOARD_MODE, modes.LAND)
-        ):
-            self.commander.say(CRITICAL, "Failsafe: no local position, landing")
-            self.commander.set_mode(modes.LAND)
-            self.reference_z = self.estimate.position[2]
-        self.sim.armed = self.commander.armed
-        if not self.commander.armed:
-            if was_armed:
-                self.controller_active = False
-            setpoint = self._idle()
-        elif self.commander.mode == modes.OFFBOARD_MODE:
-            setpoint = self._offboard_setpoint()
-        else:
-            self.offboard_reference = None
-            setpoint = self._navigate()
-        self._send_setpoint(setpoint)
+    def _on_manual_control(self, link: Link, msg: Any) -> None:
+        self.commander.manual_signal(self.sim.time)
 
-    def _send_setpoint(self, setpoint: Setpoint) -> None:
-        self.last_setpoint = setpoint
-        self.sim.send(setpoint)
+    def _on_position_target(self, link: Link, msg: Any) -> None:
+        values = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz]
+        target = position_target(
+            msg.type_mask, msg.coordinate_frame, values, msg.yaw, msg.yaw_rate, self._yaw()
+        )
+        self.autopilot.position_target(target)
 
     def wall_time_of_sim(self) -> float:
         """The monotonic wall time the current sim instant stands for: after a stall the
@@ -203,7 +172,7 @@ class PX4Vehicle(CommandHandling, ParameterService, OffboardRules, Navigator, Te
         while self.sim.time + SLICE / 2 < t_end:
             self.poll()
             if self.sim.time + 1e-9 >= self.next_tick:
-                self._tick()
+                self.autopilot.tick()
                 self.next_tick += TICK
             velocity = self.sim.origin_velocity()
             self.sim.advance(SLICE)
@@ -437,6 +406,7 @@ PX4Vehicle._HANDLERS.update(
         "COMMAND_INT": PX4Vehicle._on_command,
         "SET_ATTITUDE_TARGET": PX4Vehicle._on_attitude_target,
         "SET_POSITION_TARGET_LOCAL_NED": PX4Vehicle._on_position_target,
+        "MANUAL_CONTROL": PX4Vehicle._on_manual_control,
         "VISION_POSITION_ESTIMATE": PX4Vehicle._on_vision,
         "ODOMETRY": PX4Vehicle._on_odometry,
         "PARAM_REQUEST_LIST": PX4Vehicle._on_param_request_list,

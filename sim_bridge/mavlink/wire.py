@@ -25,8 +25,8 @@ class LinkStats:
 
 
 class ReceiptSender:
-    """Tells groundctl, in loopback, when each attitude setpoint arrived
-    (:mod:`labspec.receipts`); a datagram nobody receives is simply lost."""
+    """Tells groundctl (or a test), in loopback, when each attitude setpoint and each
+    command arrived (:mod:`labspec.receipts`); a datagram nobody receives is simply lost."""
 
     def __init__(self, host: str, port: int) -> None:
         self.address = (host, port)
@@ -35,8 +35,16 @@ class ReceiptSender:
         self.sent = 0
 
     def send(self, received: float, quaternion: Any, thrust: float) -> None:
+        self._send(receipts.encode(received, tuple(quaternion), thrust))
+
+    def send_command(self, received: float, msg: Any) -> None:
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        self._send(receipts.encode_command(received, msg.command, source,
+                                           (msg.param1, msg.param2)))  # fmt: skip
+
+    def _send(self, datagram: bytes) -> None:
         try:
-            self.sock.sendto(receipts.encode(received, tuple(quaternion), thrust), self.address)
+            self.sock.sendto(datagram, self.address)
         except OSError:  # nobody listening (yet): as any datagram
             return
         self.sent += 1

@@ -38,7 +38,7 @@ def test_every_scenario_runs_for_every_controller_it_compares(name):
     compared = {r.controller for r in runs}
     assert compared == set(scenario.controllers())
     for run in runs:
-        assert run.duration_s > 0
+        assert run.duration_s > 0 or run.lost_control  # a guard's trip ends the scoring
         if scenario.kind == "outer":
             assert {r.gains for r in runs} == {"published", "mission"}
             assert math.isfinite(run.rmse_m) or run.lost_control

@@ -107,8 +107,8 @@ async def test_connect_arm_fly_abort_land(tmp_path: Path) -> None:
         assert "HOLD" in seen and "LANDING" in seen
         assert banner(app).startswith((" READY ", " NOT READY "))
         text = log_text(app)
-        assert "offboard stop (hold): accepted" in text and "land: accepted" in text
-        assert "flight operator abort: log " in text and "metrics: RMSE" in text
+        assert "hold: accepted" in text and "land: accepted" in text
+        assert "flight ABORTED: operator abort: log " in text and "metrics: RMSE" in text
         folders = [p for p in (tmp_path / "logs").iterdir() if p.is_dir()]
         assert "Traceback" not in (tmp_path / "logs" / "console-runtime.log").read_text()
         assert len(folders) == 1 and (folders[0] / "metrics.json").exists()

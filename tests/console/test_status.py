@@ -65,6 +65,22 @@ def test_comm_lost_outranks_everything_and_failsafe_outranks_modes() -> None:
     assert flight_status(with_(failsafe="geofence"), GOOD_MOCAP).state == "READY"
 
 
+def test_yielded_says_who_took_the_vehicle_and_that_groundctl_sends_nothing() -> None:
+    taken = with_(armed=True, in_air=True, flight_mode="HOLD",
+                  yielded="HOLD by another source at t = 10.0 s")  # fmt: skip
+    banner = flight_status(taken, GOOD_MOCAP)
+    assert (banner.state, banner.level) == ("YIELDED", Level.BAD)
+    assert banner.detail.startswith("HOLD by another source at t = 10.0 s: groundctl sends")
+    # after the guard's trip, the guard's cause first, and who took over after it
+    after = with_(armed=True, in_air=True, flight_mode="LAND", failsafe="mocap stale",
+                  yielded="LAND by another source at t = 6.9 s")  # fmt: skip
+    banner = flight_status(after, GOOD_MOCAP)
+    assert banner.state == "FAILSAFE" and banner.detail.startswith("mocap stale; then LAND by")
+    lost = with_(heartbeat_age=HEARTBEAT_TIMEOUT + 0.1, armed=True, yielded="HOLD by …")
+    assert flight_status(lost, GOOD_MOCAP).state == "COMM LOST"
+    assert flight_status(with_(yielded="HOLD by …"), GOOD_MOCAP).state == "READY"
+
+
 def stats(rate: float = 120.0, age: float = 0.004) -> MocapStats:
     return MocapStats(1000, rate, age, 0.0005, 0, 0, 0)
 

@@ -129,38 +129,33 @@ def test_attitude_controller_holds_against_constant_torque_and_wraps_yaw():
     np.testing.assert_allclose(controller.f_hat, torque / inertia, rtol=1e-3)
 
 
-@pytest.mark.parametrize("name", ["cfo-mcpcc", "ieso-mcpcc"])
-def test_command_then_settle_is_the_step(name):
+@pytest.mark.parametrize("name", ["cfo-mcpcc", "ieso-mcpcc", "ladrc", "nladrc", "nlmpc", "px4-pid"])
+def test_command_then_settle_is_the_step_and_the_observer_advances_in_settle(name):
     """The runtime sends ``command``'s setpoint before ``settle`` advances the observer:
-    the outputs and the states after must be the same as ``step``'s, tick for tick."""
-    from groundctl.control.outer import SplitStep
-    from groundctl.control.registry import make_controller
+    outputs and states after must be ``step``'s, tick for tick; a controller with an
+    observer that is never settled drifts from them (its advance is in ``settle``)."""
+    from groundctl.control.registry import CONTROLLERS, make_config, make_controller
     from groundctl.control.rotations import quat_from_euler
     from groundctl.control.types import KnownModel, Reference, VehicleState
 
     model = KnownModel(mass=2.125, max_thrust=46.3)
-    whole, split = (make_controller(name, model, 0.01) for _ in range(2))
-    assert isinstance(split, SplitStep)
+    config = make_config(name, {"offset_free": True} if name == "nlmpc" else None)
+    dt = 1.0 / CONTROLLERS[name].rate_hz
+    whole, split, unsettled = (make_controller(name, model, dt, config) for _ in range(3))
     rng = np.random.default_rng(3)
+    drifted = False
     for n in range(200):
         state = VehicleState(rng.normal(size=3) * 0.1, rng.normal(size=3) * 0.2,
                              quat_from_euler(*rng.normal(size=3) * 0.05),
                              quat_from_euler(*rng.normal(size=3) * 0.05))  # fmt: skip
         reference = Reference(np.array([0.3, -0.2, -1.0]), np.array([0.1, 0.0, 0.0]))
-        expected = whole.step(0.01, state, reference)
-        got = split.command(0.01, state, reference)
+        expected = whole.step(dt, state, reference)
+        got = split.command(dt, state, reference)
         split.settle()
         assert got.setpoint == expected.setpoint, n
         for a, b in zip(
             vars(got.internals).values(), vars(expected.internals).values(), strict=True
         ):
             np.testing.assert_array_equal(a, b)
-
-
-def test_controllers_without_the_split_step_whole():
-    from groundctl.control.outer import SplitStep
-    from groundctl.control.registry import make_controller
-    from groundctl.control.types import KnownModel
-
-    model = KnownModel(mass=2.125, max_thrust=46.3)
-    assert not isinstance(make_controller("ladrc", model, 0.01), SplitStep)
+        drifted |= unsettled.command(dt, state, reference).setpoint != expected.setpoint
+    assert drifted == CONTROLLERS[name].observer

@@ -1,5 +1,6 @@
 """A loopback UDP relay between a vehicle and its ground station that can freeze: while
-frozen it drops every datagram both ways, as a radio link that stops carrying does."""
+frozen it drops every datagram both ways, as a radio link that stops carrying does; while
+its uplink is muted it drops only the ground station's (the vehicle still talks)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ class FreezableLink:
         self.ground = ("127.0.0.1", ground_port)
         self.vehicle: tuple[str, int] | None = None
         self.frozen = threading.Event()
+        self.uplink_muted = threading.Event()
         self.dropped = 0
         self.relayed = 0
         self._stop = threading.Event()
@@ -36,11 +38,12 @@ class FreezableLink:
                 data, address = sock.recvfrom(65535)
             except OSError:
                 continue
-            if self.frozen.is_set():
+            uplink = address == self.ground
+            if self.frozen.is_set() or (uplink and self.uplink_muted.is_set()):
                 self.dropped += 1
                 continue
             try:
-                if address == self.ground:
+                if uplink:
                     if self.vehicle is not None:
                         sock.sendto(data, self.vehicle)
                 else:

@@ -173,9 +173,10 @@ def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
     for key in ("mocap_to_setpoint_p50_ms", "setpoint_to_vehicle_p99_ms"):
         assert math.isfinite(metrics[key]) and metrics[key] > 0
     assert "mocap→sp p50/p99 ms" in out
-    # the next pose's path rehearsed before poses (about nine in ten idle; a pose that
-    # comes first cancels it, and under load more do) and never failing
-    assert metrics["rehearsals"] > 0 and "rehearsals stopped" not in events
+    # the flight core's phases, each with its cause
+    for phase in ("preflight → arming", "arming → offboard", "offboard → mission",
+                  "mission → landing", "landing → landed"):  # fmt: skip
+        assert phase in events, phase
 
 
 def test_circle_with_cfo_mcpcc_over_the_px4_loop(tmp_path: Path) -> None:
@@ -255,7 +256,7 @@ def test_geofence_breach_holds(tmp_path: Path) -> None:
     events = (folder / "events.log").read_text()
     assert "GUARD: geofence" in events
     guard_at = _event_time(events, "GUARD: geofence")
-    assert _event_time(events, "offboard stop (hold): accepted") - guard_at < 1.0
+    assert _event_time(events, "hold: accepted") - guard_at < 1.0
     assert _event_time(events, "flight mode HOLD", after=guard_at) - guard_at < 1.0
     assert _event_time(events, "land: accepted") - guard_at == pytest.approx(2.0, abs=0.6)
     assert "landed and disarmed" in events
@@ -266,7 +267,7 @@ def test_geofence_breach_holds(tmp_path: Path) -> None:
 def _event_time(events: str, text: str, after: float = -1.0) -> float:
     for line in events.splitlines():
         stamp, _, message = line.strip().partition(" ")
-        if text in message and float(stamp) > after:
+        if text in message and float(stamp) >= after:
             return float(stamp)
     raise AssertionError(f"no event {text!r} in:\n{events}")
 
@@ -330,7 +331,7 @@ def test_mocap_loss_holds_then_lands(start_bridge: Any, tmp_path: Path) -> None:
     # ... and the vehicle held, then landed: PX4's own failsafe may land it (it has no
     # position without mocap either) before the guard's land_after_hold (1.5 s)
     guard_at = _event_time(events, "GUARD: mocap stale")
-    assert _event_time(events, "offboard stop (hold): accepted", guard_at) - guard_at < 1.0
+    assert _event_time(events, "hold: accepted", guard_at) - guard_at < 1.0
     assert _event_time(events, "flight mode LAND", guard_at) - guard_at < 1.5 + 0.5
 
 

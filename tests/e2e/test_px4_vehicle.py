@@ -147,6 +147,18 @@ def stream_attitude(conn, seconds: float, thrust: float | None, q=None) -> None:
             pass  # keep our receive buffer from overflowing (it would drop STATUSTEXT)
 
 
+def stream_until(conn, kinds: str, timeout: float, where, thrust: float) -> object:
+    """Stream level setpoints at 50 Hz (the vehicle stays OFFBOARD however long it takes)
+    until a message of ``kinds`` satisfying ``where`` arrives; it, or None at ``timeout``."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        conn.mav.set_attitude_target_send(0, 1, 1, 0b111, attitude_q(), 0.0, 0.0, 0.0, thrust)
+        msg = conn.recv_match(type=kinds, blocking=True, timeout=0.02)
+        if msg is not None and where(msg):
+            return msg
+    return None
+
+
 def test_losing_the_setpoint_stream_falls_back_with_statustext(start_bridge):
     loss_t = 0.5
     bridge = start_bridge("--quiet", "--param", f"COM_OF_LOSS_T={loss_t}")
@@ -179,12 +191,13 @@ def test_nan_setpoints_are_rejected_never_flown(start_bridge):
     stream_attitude(api, 1.0, 0.6)
     api.mav.set_attitude_target_send(0, 1, 1, 0b111, [math.nan, 0, 0, 0], 0, 0, 0, 0.6)
     api.mav.set_attitude_target_send(0, 1, 1, 0b111, attitude_q(), 0, 0, 0, math.nan)
-    assert recv(api, "STATUSTEXT", 5.0, lambda m: "not finite" in m.text) is not None
+    refused = stream_until(api, "STATUSTEXT", 10.0, lambda m: "not finite" in m.text, 0.6)
+    assert refused is not None
     stream_attitude(api, 0.5, 0.6)
-    att = recv(api, "ATTITUDE", 2.0)
+    att = stream_until(api, "ATTITUDE", 5.0, lambda m: True, 0.6)
     assert all(math.isfinite(v) for v in (att.roll, att.pitch, att.yaw))
     assert abs(att.roll) < 0.05 and abs(att.pitch) < 0.05
-    beat = recv(api, "HEARTBEAT", 3.0, lambda m: m.get_srcComponent() == 1)
+    beat = stream_until(api, "HEARTBEAT", 5.0, lambda m: m.get_srcComponent() == 1, 0.6)
     assert beat.custom_mode == OFFBOARD_CUSTOM_MODE
 
 

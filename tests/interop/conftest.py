@@ -125,6 +125,11 @@ class Flight:
         return bool(self.metrics.get("completed", False))
 
     @property
+    def yielded(self) -> bool:
+        """Taken by another source mid-flight (as the test meant): not a loss of control."""
+        return bool(self.metrics.get("yielded", False))
+
+    @property
     def refused(self) -> bool:
         """Refused before arming (by the stability check): it never flew."""
         return not self.metrics and "Refused before arming" in self.output
@@ -194,7 +199,7 @@ def results_table() -> str:
         seen = [f.metrics["witness_rmse_m"] for f in flights
                 if f.completed and "witness_rmse_m" in f.metrics]  # fmt: skip
         witness = f"{sum(seen) / len(seen):.4f} ({max(seen):.4f})" if seen else "—"
-        lost = sum(1 for f in flights if not f.completed and not f.refused)
+        lost = sum(1 for f in flights if not (f.completed or f.refused or f.yielded))
         reasons = sorted({f.reason for f in flights if not f.completed}) or ["completed"]
         first = flights[0]
         rows.append(f"| {configuration} | {controller} | {first.pose_source} | "
@@ -217,6 +222,7 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         "shared/px4-sitl (PX4 a70a558, SIH quadrotor X), `sim-bridge px4-lab` serving SIH's "
         f"ground truth as 120 Hz NatNet, `groundctl fly missions/circle.toml`, {FLIGHTS} "
         "flight(s) per row. RMSE over the tracking window; lost control = the guard held "
-        "and landed; a flight refused before arming is not counted as lost.\n\n"
+        "and landed; a flight refused before arming, or taken over by another station as "
+        "its test means, is not counted as lost.\n\n"
     )
     (ROOT / "docs" / "interop.md").write_text(header + table + "\n", encoding="utf-8")

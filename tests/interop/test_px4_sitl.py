@@ -110,6 +110,58 @@ def test_the_paper_literal_observer_input_is_refused_before_arming(lab, tmp_path
     RESULTS.remove(refused)
 
 
+def seconds_ago(listener_output: str) -> float:
+    """How long ago PX4 last published a topic, from its listener's ``(N seconds ago)``."""
+    found = re.search(r"timestamp: \d+ \(([\d.]+) seconds ago\)", listener_output)
+    assert found, listener_output
+    return float(found.group(1))
+
+
+def test_another_stations_hold_mid_circle_hands_the_vehicle_over(lab, tmp_path):
+    """A second MAVLink client on PX4's GCS link switches the vehicle to Hold 10 s into
+    the circle: groundctl yields at once and PX4 holds; from then on PX4 hears no offboard
+    setpoint (its offboard_control_mode topic stops) and no command of groundctl's, and
+    groundctl waits, logging, until the other client has landed the vehicle and PX4 has
+    disarmed it; it exits with its own code (3)."""
+    import threading
+    import time
+
+    from pymavlink import mavutil
+
+    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:14550", source_system=250,
+                                     source_component=190, dialect="common")  # fmt: skip
+    system = lab.instance + 1
+    assert gcs.wait_heartbeat(timeout=30) is not None
+    seen: dict[str, object] = {}
+
+    def land() -> None:
+        seen["offboard"] = seconds_ago(lab.px4("listener", "offboard_control_mode"))
+        seen["status"] = lab.px4("listener", "vehicle_status")
+        gcs.mav.command_long_send(system, 1, 176, 0, 1, 4, 6, 0, 0, 0, 0)  # AUTO.LAND
+
+    def on_line(line: str) -> None:
+        found = re.search(r"\bt\s+([\d.]+)/", line)
+        if found and float(found.group(1)) >= 10.0 and "hold" not in seen:
+            gcs.mav.command_long_send(system, 1, 176, 0, 1, 4, 3, 0, 0, 0, 0)  # AUTO.LOITER
+            seen["hold"] = time.monotonic()
+        if "→ yielded: YIELDED" in line and "yielded" not in seen:
+            seen["yielded"] = time.monotonic()
+            threading.Timer(4.0, land).start()
+
+    flight = fly(lab, tmp_path, "cfo-mcpcc", "circle, another station's Hold at 10 s",
+                 "AUTO.LOITER from a second client", on_line=on_line)  # fmt: skip
+    gcs.close()
+    assert flight.returncode == 3, flight.output[-3000:]
+    assert flight.yielded and not flight.metrics["lost_control"]
+    assert re.search(r"YIELDED: HOLD by another source at t = 1\d\.\d s", flight.output)
+    assert float(seen["yielded"]) - float(seen["hold"]) < 2.0  # the next heartbeat or two
+    assert float(seen["offboard"]) > 3.5, "PX4 heard offboard setpoints after the yield"
+    after = flight.output[flight.output.index("→ yielded") :]
+    assert not re.search(r"\b(land|hold|offboard start|arm): ", after), after
+    assert "disarmed" in after
+    assert "circle, another station's Hold at 10 s" in {f.configuration for f in RESULTS}
+
+
 def identify(lab: Lab | None, folder: Path, name: str) -> dict:
     """groundctl identify on the lab (or on sim-bridge's PX4 loop with ``lab=None``)."""
     out = folder / f"{name}.toml"

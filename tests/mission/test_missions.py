@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 
 from groundctl.control.registry import CONTROLLERS, make_config, make_controller
+from groundctl.flight.core import FlightPlan, Phase
 from groundctl.mission.schema import MissionError, load_mission, parse_mission
 from groundctl.mission.trajectory import MIN_JERK_PEAK, Move
 from labspec.vehicle import PRESETS
+from sim_bridge import lockstep
 from sim_bridge.sim import Simulation, SimulationConfig
 
 GOOD = """
@@ -99,22 +101,22 @@ def test_shipped_circle_is_continuous_and_round():
 
 def test_shipped_circle_flies_in_the_lockstep_sim():
     mission = load_mission("missions/circle.toml")
-    trajectory = mission.trajectory()
     vehicle = PRESETS["standard"]
+    model = vehicle.known_model()
     controller = make_controller(
-        mission.controller, vehicle.known_model(), config=mission.config_for(mission.controller)
+        mission.controller, model, config=mission.config_for(mission.controller)
     )
-    sim = Simulation(SimulationConfig(vehicle=vehicle))
-    log = sim.fly(
-        controller, trajectory.at, trajectory.duration, controller_name=mission.controller
-    )
-    ref = np.array([trajectory.at(t).position for t in log.t_outer])
-    error = np.linalg.norm(log.position[::5] - ref, axis=1)
+    plan = FlightPlan.for_mission(mission, 100.0, model.hover_thrust)
+    flight = lockstep.fly(Simulation(SimulationConfig(vehicle=vehicle)), controller, plan)
+    log = flight.log
+    error = np.linalg.norm(flight.truth - log.reference, axis=1)
     circling = (log.t_outer > 6.0) & (log.t_outer < 25.0)
     rmse = math.sqrt(float(np.mean(error[circling] ** 2)))
     assert rmse < mission.success["max_rmse_m"] / 5
+    assert flight.outcome.kind == "completed"
+    assert flight.phases[-2:] == (Phase.LANDING, Phase.LANDED)  # landed and disarmed, by PX4
     assert not log.landed[(log.t > 3.0) & (log.t < 30.0)].any()
-    assert abs(log.position[-1, 2]) < 0.05  # back at the ground (touching down is the runtime's)
+    assert abs(log.position[-1, 2]) < 0.05
 
 
 MISSIONS = Path(__file__).parents[2] / "missions"

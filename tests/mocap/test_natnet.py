@@ -86,36 +86,6 @@ def test_our_client_reads_the_pose_rate_and_latency():
     assert stats.malformed == 0 and stats.age < 0.1
 
 
-def test_a_rehearsal_decodes_the_last_frame_into_a_tracker_nobody_reads():
-    server = serve(rate_hz=120.0, position_noise=0.0, attitude_noise_deg=0.0)
-    source = NatNetSource("127.0.0.1", "vehicle", server.options.command_port)
-    heard: list[float] = []
-
-    async def rehearse_between_frames() -> tuple[object, object, int]:
-        await source.start()
-        source.rehearse()  # before any frame: nothing to go over
-        assert source.understudy.received == 0
-        await asyncio.sleep(0.3)
-        source.on_pose(lambda sample: heard.append(sample.received))
-        await asyncio.to_thread(server.stop)  # no frame can come in between
-        await drained(source)
-        before, counted = source.latest(), source.stats().received
-        heard.clear()
-        for _ in range(3):
-            source.rehearse()
-        after = source.latest(), source.stats().received
-        await source.stop()
-        return before, after, counted
-
-    try:
-        before, (latest, received), counted = asyncio.run(rehearse_between_frames())
-    finally:
-        server.stop()
-    assert latest is before and received == counted and heard == []  # the source untouched
-    assert source.understudy.received == 3 and source.understudy.latest_good is not None
-    np.testing.assert_allclose(source.understudy.latest_good.position, POSE[0], atol=1e-6)
-
-
 def test_unknown_body_and_absent_server_are_clear_errors():
     server = serve()
     try:

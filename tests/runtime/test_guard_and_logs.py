@@ -8,11 +8,11 @@ import pytest
 
 from groundctl.cli import main
 from groundctl.control.rotations import quat_from_euler
+from groundctl.flight.guard import guard_reason
 from groundctl.logs.metrics import flight_metrics, tracking_metrics
 from groundctl.logs.writer import TICK_COLUMNS, FlightLog, read_ticks
 from groundctl.mission.schema import GuardLimits
 from groundctl.mocap.source import PoseSample
-from groundctl.runtime.guard import guard_reason
 
 LIMITS = GuardLimits()
 

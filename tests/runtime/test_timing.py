@@ -1,4 +1,4 @@
-"""How the control loop is driven: the deadline timer, the pose wake-up, the choice of
+"""How the control loop is driven: the deadline timer, the pose ticks, the choice of
 tick mode and the step bound (precision is measured in ``groundctl bench --latency``)."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from groundctl.control.registry import make_controller
 from groundctl.control.types import ConfigError
 from groundctl.mocap.source import PoseSample, PoseTracker
 from groundctl.runtime.flight import FlightOptions, tick_mode
-from groundctl.runtime.timing import DeadlineTimer, PoseWakeup, Rehearsal
+from groundctl.runtime.timing import DeadlineTimer, PoseTicks
 from labspec.vehicle import load_vehicle
 
 
@@ -61,110 +61,51 @@ def test_a_closed_timer_refuses_to_wait() -> None:
     asyncio.run(scenario())
 
 
-def test_the_wakeup_answers_valid_poses_from_the_loop_and_from_another_thread() -> None:
-    async def scenario() -> tuple[bool, bool, bool, bool]:
-        wakeup = PoseWakeup(asyncio.get_running_loop())
+def test_pose_ticks_run_in_the_poses_own_callback_on_the_loops_thread() -> None:
+    """A valid pose runs the tick at once, on the loop's thread (one from another thread
+    hops over first); an occluded one does not; ``wait`` says whether one came."""
+
+    async def scenario() -> tuple[list[bool], bool, bool, bool, bool]:
+        owner = threading.get_ident()
+        on_loop: list[bool] = []
+        ticks = PoseTicks(asyncio.get_running_loop(), lambda s: on_loop.append(
+            threading.get_ident() == owner))  # fmt: skip
         tracker = PoseTracker("v")
-        unsubscribe = tracker.subscribe(wakeup)
-        wakeup(pose(valid=False))  # an occluded frame: nothing to step on
-        occluded = await wakeup.wait(0.02)
+        unsubscribe = tracker.subscribe(ticks)
+        ticks(pose(valid=False))  # an occluded frame: nothing to step on
+        occluded = await ticks.wait(0.02)
         tracker.add(np.zeros(3), np.array([1.0, 0, 0, 0]), True)  # before anyone waits
-        earlier = await wakeup.wait(0.02)
+        earlier = await ticks.wait(0.02)
         threading.Timer(
             0.01, lambda: tracker.add(np.zeros(3), np.array([1.0, 0, 0, 0]), True)
         ).start()
-        from_thread = await wakeup.wait(1.0)
+        from_thread = await ticks.wait(1.0)
         unsubscribe()
         tracker.add(np.zeros(3), np.array([1.0, 0, 0, 0]), True)
-        after_unsubscribe = await wakeup.wait(0.02)
-        return occluded, earlier, from_thread, after_unsubscribe
+        after_unsubscribe = await ticks.wait(0.02)
+        return on_loop, occluded, earlier, from_thread, after_unsubscribe
 
-    assert asyncio.run(scenario()) == (False, True, True, False)
-
-
-def test_the_pose_hook_runs_before_the_waiter_wakes_and_only_when_it_waits() -> None:
-    """The tick on mocap hands its setpoint off in ``on_pose``, inside the pose's own
-    callback: it must run before the waiting task resumes, on the loop's thread, and not
-    for a pose that finds the last one still being handled (the task steps on that)."""
-
-    async def scenario() -> tuple[list[tuple[str, bool]], bool, bool, bool]:
-        seen: list[tuple[str, bool]] = []
-        owner = threading.get_ident()
-
-        def on_pose(sample: PoseSample) -> None:
-            seen.append(("hook", threading.get_ident() == owner))
-
-        wakeup = PoseWakeup(asyncio.get_running_loop(), on_pose)
-        tracker = PoseTracker("v")
-        tracker.subscribe(wakeup)
-        tracker.add(np.zeros(3), np.array([1.0, 0, 0, 0]), True)  # nobody waits: no hook
-        waited = await wakeup.wait(0.02)
-        seen.append(("task", True))
-        threading.Timer(
-            0.01, lambda: tracker.add(np.zeros(3), np.array([1.0, 0, 0, 0]), True)
-        ).start()
-        from_thread = await wakeup.wait(1.0)
-        seen.append(("task", True))
-        wakeup(pose(valid=False))
-        occluded = await wakeup.wait(0.02)
-        return seen, waited, from_thread, occluded
-
-    seen, waited, from_thread, occluded = asyncio.run(scenario())
-    assert (waited, from_thread, occluded) == (True, True, False)
-    assert seen == [("task", True), ("hook", True), ("task", True)]
+    on_loop, *came = asyncio.run(scenario())
+    assert came == [False, True, True, False]
+    assert on_loop == [True, True]
 
 
-def test_a_rehearsal_runs_once_before_the_next_pose_is_due_unless_that_pose_comes_first():
-    async def scenario() -> None:
-        loop = asyncio.get_running_loop()
-        ran: list[float] = []
-        failures: list[Exception] = []
-        rehearsal = Rehearsal(loop, lambda: ran.append(time.monotonic()), failures.append,
-                              lead=0.004)  # fmt: skip
-
-        async def settled() -> None:  # however loaded the machine: until nothing is pending
-            for _ in range(1000):
-                if rehearsal.pending is None:
-                    return
-                await asyncio.sleep(0.002)
-
-        received = time.monotonic()
-        rehearsal.after_pose(received, 0.02)
-        await settled()
-        assert len(ran) == 1 and rehearsal.count == 1
-        assert ran[0] >= received + 0.02 - 0.004  # not before it is due
-        rehearsal.after_pose(time.monotonic(), 0.5)
-        rehearsal.cancel()  # the pose came first
-        rehearsal.after_pose(time.monotonic(), 0.02)
-        rehearsal.after_pose(time.monotonic(), 0.02)  # a second pose replaces the first's
-        await settled()
-        assert len(ran) == 2
-        for when, period in ((time.monotonic() - 1.0, 0.02), (time.monotonic(), 0.0)):
-            rehearsal.after_pose(when, period)  # due in the past, or no pose rate yet
-            assert rehearsal.pending is None
-        assert failures == []
-
-    asyncio.run(scenario())
-
-
-def test_a_rehearsal_that_raises_ends_the_rehearsals_not_the_flight() -> None:
-    async def scenario() -> None:
+def test_a_tick_that_raises_is_raised_by_the_wait_and_no_tick_runs_after_it() -> None:
+    async def scenario() -> tuple[list[int], str]:
         calls: list[int] = []
-        failures: list[Exception] = []
 
-        def broken() -> None:
+        def broken(sample: PoseSample) -> None:
             calls.append(1)
-            raise ValueError("copy broke")
+            raise ValueError("tick broke")
 
-        rehearsal = Rehearsal(asyncio.get_running_loop(), broken, failures.append, lead=0.001)
-        rehearsal.after_pose(time.monotonic(), 0.01)
-        while rehearsal.pending is not None:
-            await asyncio.sleep(0.002)
-        rehearsal.after_pose(time.monotonic(), 0.01)
-        assert rehearsal.pending is None
-        assert calls == [1] and [str(f) for f in failures] == ["copy broke"]
+        ticks = PoseTicks(asyncio.get_running_loop(), broken)
+        ticks(pose())
+        ticks(pose())
+        with pytest.raises(ValueError) as raised:
+            await ticks.wait(0.1)
+        return calls, str(raised.value)
 
-    asyncio.run(scenario())
+    assert asyncio.run(scenario()) == ([1], "tick broke")
 
 
 @pytest.mark.parametrize(

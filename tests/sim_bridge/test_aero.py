@@ -12,6 +12,7 @@ from labspec.vehicle import PRESETS
 from sim_bridge.disturbances.payloads import airframe
 from sim_bridge.disturbances.wind import ConstantWind
 from sim_bridge.dynamics import quadrotor as body
+from sim_bridge.lockstep import fly_reference
 from sim_bridge.sim import Simulation, SimulationConfig
 
 STANDARD = PRESETS["standard"]
@@ -80,7 +81,8 @@ def test_constant_wind_gives_the_analytic_steady_tilt(rotor_drag):
     controller = make_controller(
         "cfo-mcpcc", vehicle.known_model(), config=make_config("cfo-mcpcc", STEADY_HOLD)
     )
-    log = sim.fly(controller, lambda t: Reference(np.array([0.0, 0.0, -1.5])), 25.0)
+    hold = np.array([0.0, 0.0, -1.5])
+    log = fly_reference(sim, controller, lambda t: Reference(hold.copy()), 25.0).mission_log
     tail = log.t > 20.0
     theta, omega = steady_tilt(vehicle, speed)
     assert np.abs(log.velocity[tail]).max() < 1e-3

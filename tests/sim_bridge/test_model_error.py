@@ -14,7 +14,8 @@ from groundctl.mission.schema import load_mission
 from groundctl.mission.vehicle_model import VehicleModel
 from labspec.vehicle import PRESETS
 from sim_bridge.inner.attitude import InnerLoopConfig
-from sim_bridge.sim import MocapModel, Simulation, SimulationConfig, _MocapSampler, hover_setpoint
+from sim_bridge.lockstep import MocapSampler, fly_reference
+from sim_bridge.sim import MocapModel, Simulation, SimulationConfig, hover_setpoint
 
 CIRCLE = load_mission(Path(__file__).parents[2] / "missions" / "circle.toml")
 SIH = PRESETS["px4-sih"]
@@ -31,7 +32,7 @@ def test_a_vehicle_file_wrong_in_mass_still_flies_the_circle(mass_factor):
     )  # fmt: skip
     sim = Simulation(config)
     controller = make_controller("cfo-mcpcc", believed, 0.01, CIRCLE.config_for("cfo-mcpcc"))
-    log = sim.fly(controller, circle, 30.0, rate_hz=100.0, measurement=MocapModel())
+    log = fly_reference(sim, controller, circle, 30.0, measurement=MocapModel()).mission_log
     tail = log.t_outer > 15.0
     error = log.position[np.searchsorted(log.t, log.t_outer[tail])] - log.reference[tail]
     rmse = math.sqrt(float(np.mean(np.sum(error**2, axis=1))))
@@ -82,7 +83,7 @@ def test_mocap_dropout_loses_that_share_of_frames_and_never_the_first():
     sim = Simulation(SimulationConfig(airborne=True, initial_position=(0.0, 0.0, -1.0)))
     counts = {}
     for dropout in (0.0, 0.3):
-        sampler = _MocapSampler(MocapModel(dropout=dropout, seed=3), sim)
+        sampler = MocapSampler(MocapModel(dropout=dropout, seed=3), sim)
         taken = 0
         for _ in range(1200):  # 10 s of 120 Hz frames
             sampler.next_sample = sim.time

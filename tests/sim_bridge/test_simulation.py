@@ -6,11 +6,14 @@ import math
 import numpy as np
 import pytest
 
+from groundctl.control.outer import OuterLoop
 from groundctl.control.registry import make_config, make_controller
 from groundctl.control.types import ConfigError, Reference
+from groundctl.mission.schema import GuardLimits
 from labspec.vehicle import PRESETS
 from sim_bridge.disturbances.payloads import SlungPayload
 from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet
+from sim_bridge.lockstep import fly_reference
 from sim_bridge.sim import (
     MocapModel,
     MotorFault,
@@ -31,7 +34,7 @@ def hold_position(config, duration, overrides=STEADY_HOLD):
     controller = make_controller(
         "cfo-mcpcc", config.vehicle.known_model(), config=make_config("cfo-mcpcc", overrides)
     )
-    return sim.fly(controller, lambda t: Reference(HOME.copy()), duration)
+    return fly_reference(sim, controller, lambda t: Reference(HOME.copy()), duration).mission_log
 
 
 def gusty(seed):
@@ -105,7 +108,8 @@ def test_the_realised_reading_leaves_the_attitude_loops_lag_out_of_f_true():
         "cfo-mcpcc", config.vehicle.known_model(), config=make_config("cfo-mcpcc", STEADY_HOLD)
     )
     target = HOME + np.array([1.0, 0.0, 0.0])
-    log = sim.fly(controller, lambda t: Reference((HOME if t < 5.0 else target).copy()), 12.0)
+    step = lambda t: Reference((HOME if t < 5.0 else target).copy())
+    log = fly_reference(sim, controller, step, 12.0).mission_log
     step = (log.t_outer > 5.0) & (log.t_outer < 7.0)
     commanded, realised = log.f_true_velocity[step, 0], log.f_true_velocity_realised[step, 0]
     assert np.std(commanded) > 3.0 * np.std(realised)
@@ -144,7 +148,7 @@ def test_events_on_absent_things_are_clear_errors():
         sim.advance(0.2)
 
 
-class _Recorder:
+class _Recorder(OuterLoop):
     """Wraps a controller and keeps every state it is handed, with the sim time."""
 
     def __init__(self, inner, sim):
@@ -153,9 +157,12 @@ class _Recorder:
     def reset(self, state, reference):
         self.inner.reset(state, reference)
 
-    def step(self, dt, state, reference):
+    def command(self, dt, state, reference):
         self.seen.append((self.sim.time, state.position.copy(), state.velocity.copy()))
-        return self.inner.step(dt, state, reference)
+        return self.inner.command(dt, state, reference)
+
+    def settle(self):
+        self.inner.settle()
 
 
 def test_the_mocap_model_delivers_noisy_late_samples_at_its_rate():
@@ -166,7 +173,11 @@ def test_the_mocap_model_delivers_noisy_late_samples_at_its_rate():
     )
     recorder = _Recorder(controller, sim)
     model = MocapModel(rate_hz=50.0, position_noise=0.002, latency=0.03, seed=3)
-    log = sim.fly(recorder, lambda t: Reference(HOME.copy()), 4.0, measurement=model)
+    slow = GuardLimits(mocap_rate_window=(30.0, 1000.0))  # the guard holds below 60 Hz
+    hold = lambda t: Reference(HOME.copy())
+    flight = fly_reference(sim, recorder, hold, 4.0, measurement=model, guard=slow)
+    assert flight.outcome.kind == "completed"
+    log = flight.mission_log
     times = np.array([t for t, _, _ in recorder.seen])
     seen = np.array([p for _, p, _ in recorder.seen])
     fresh = np.any(np.diff(seen, axis=0) != 0, axis=1)
@@ -185,7 +196,8 @@ def test_a_mocap_model_flight_is_deterministic_for_its_seed():
         controller = make_controller(
             "cfo-mcpcc", STANDARD.known_model(), config=make_config("cfo-mcpcc", STEADY_HOLD)
         )
-        return sim.fly(controller, lambda t: Reference(HOME.copy()), 2.0, measurement=MocapModel())
+        hold = lambda t: Reference(HOME.copy())
+        return fly_reference(sim, controller, hold, 2.0, measurement=MocapModel()).mission_log
 
     first, second = run(), run()
     assert np.array_equal(first.position, second.position)

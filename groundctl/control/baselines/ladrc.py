@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundctl.control.observers import LESO
+from groundctl.control.outer import OuterLoop
 from groundctl.control.poles import validate_poles
 from groundctl.control.thrust import (
     check_observer_input,
@@ -14,11 +15,13 @@ from groundctl.control.thrust import (
     setpoint_from_virtual_control,
 )
 from groundctl.control.types import (
+    AttitudeThrustSetpoint,
     KnownModel,
     OuterLoopInternals,
     OuterLoopOutput,
     OutputLimits,
     Reference,
+    Vec,
     VehicleState,
 )
 
@@ -47,7 +50,7 @@ class LADRCConfig:
         check_observer_input("LADRC", self.observer_input)
 
 
-class LADRCPositionController:
+class LADRCPositionController(OuterLoop):
     """``u = (k_A2 (k_A1 (p_d − p) − v) − f̂)/b`` per axis (eq. 48); with
     ``velocity_feedforward`` ``k_A1 (p_d − p) + v_d`` inside.
 
@@ -62,11 +65,13 @@ class LADRCPositionController:
         self.b = model.input_gain
         self.f_k = model.known_accel
         self._no_rate = np.full(3, np.nan)
+        self.unsettled: tuple[float, VehicleState, AttitudeThrustSetpoint, Vec] | None = None
 
     def reset(self, state: VehicleState, reference: Reference) -> None:
+        self.unsettled = None
         self.eso.reset(state.velocity, self.f_k)
 
-    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+    def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
         v = state.velocity
         v_cmd = self.config.k_a1 * (reference.position - state.position)
         if self.config.velocity_feedforward:
@@ -77,9 +82,16 @@ class LADRCPositionController:
         setpoint, applied = setpoint_from_virtual_control(
             u, reference.yaw, self.model, self.config.limits
         )
+        self.unsettled = (dt, state, setpoint, applied)
+        internals = OuterLoopInternals(f_total - self.f_k, accel, v_cmd, self._no_rate)
+        return OuterLoopOutput(setpoint, internals)
+
+    def settle(self) -> None:
+        """Advance the ESO on what :meth:`command` applied."""
+        assert self.unsettled is not None, "settle() follows command()"
+        dt, state, setpoint, applied = self.unsettled
+        self.unsettled = None
         known = observer_input(
             self.config.observer_input, self.model, setpoint, applied, state.regulated_attitude
         )
-        self.eso.advance(dt, v, known)
-        internals = OuterLoopInternals(f_total - self.f_k, accel, v_cmd, self._no_rate)
-        return OuterLoopOutput(setpoint, internals)
+        self.eso.advance(dt, state.velocity, known)

@@ -17,6 +17,7 @@ import numpy as np
 
 from groundctl.control.differentiators import HanTD, fhan
 from groundctl.control.observers import NESO
+from groundctl.control.outer import OuterLoop
 from groundctl.control.poles import validate_poles
 from groundctl.control.thrust import (
     check_observer_input,
@@ -24,12 +25,14 @@ from groundctl.control.thrust import (
     setpoint_from_virtual_control,
 )
 from groundctl.control.types import (
+    AttitudeThrustSetpoint,
     ConfigError,
     KnownModel,
     OuterLoopInternals,
     OuterLoopOutput,
     OutputLimits,
     Reference,
+    Vec,
     VehicleState,
 )
 
@@ -62,7 +65,7 @@ class NLADRCConfig:
         check_observer_input("NLADRC", self.observer_input)
 
 
-class NLADRCPositionController:
+class NLADRCPositionController(OuterLoop):
     """Per axis on ``p̈ = f + b u``: TD ``(v1, v2)`` on ``p_d``; NESO ``(z1, z2, z3)`` on ``p``;
     ``u0 = −fhan(v1 − z1, c (v2 − z2), r, h1)``; ``u = (u0 − z3)/b``.
 
@@ -78,21 +81,30 @@ class NLADRCPositionController:
         self.b = model.input_gain
         self.f_k = model.known_accel
         self._no_rate = np.full(3, np.nan)
+        self.unsettled: tuple[float, VehicleState, AttitudeThrustSetpoint, Vec] | None = None
 
     def reset(self, state: VehicleState, reference: Reference) -> None:
+        self.unsettled = None
         self.td.reset(reference.position, reference.velocity)
         self.neso.reset(state.position, state.velocity, self.f_k)
 
-    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+    def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
         v1, v2 = self.td.step(dt, reference.position)
         z1, z2, z3 = self.neso.estimate()
         cfg = self.config
         accel = -fhan(v1 - z1, cfg.c_nlsef * (v2 - z2), cfg.r_nlsef, self.h1)
         u = (accel - z3) / self.b
         setpoint, applied = setpoint_from_virtual_control(u, reference.yaw, self.model, cfg.limits)
-        known = observer_input(
-            cfg.observer_input, self.model, setpoint, applied, state.regulated_attitude
-        )
-        self.neso.advance(dt, state.position, known)
+        self.unsettled = (dt, state, setpoint, applied)
         internals = OuterLoopInternals(z3 - self.f_k, accel, v2, self._no_rate)
         return OuterLoopOutput(setpoint, internals)
+
+    def settle(self) -> None:
+        """Advance the NESO on what :meth:`command` applied."""
+        assert self.unsettled is not None, "settle() follows command()"
+        dt, state, setpoint, applied = self.unsettled
+        self.unsettled = None
+        known = observer_input(
+            self.config.observer_input, self.model, setpoint, applied, state.regulated_attitude
+        )
+        self.neso.advance(dt, state.position, known)

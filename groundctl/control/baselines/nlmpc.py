@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundctl.control.observers import LESO
+from groundctl.control.outer import OuterLoop
 from groundctl.control.poles import validate_poles
 from groundctl.control.thrust import (
     check_observer_input,
@@ -28,6 +29,7 @@ from groundctl.control.thrust import (
     setpoint_from_virtual_control,
 )
 from groundctl.control.types import (
+    AttitudeThrustSetpoint,
     ConfigError,
     KnownModel,
     OuterLoopInternals,
@@ -103,7 +105,7 @@ def condensed_qp(config: NLMPCConfig) -> tuple[Vec, Vec, Vec]:
     return hessian, gain_e0, gain_ref
 
 
-class NLMPCPositionController:
+class NLMPCPositionController(OuterLoop):
     """Per axis: minimise the horizon cost under ``u_min ≤ a_k ≤ u_max``, apply ``a_0``
     through ``u = (a_0 − f̂ − f_k)/b`` (eq. 6)."""
 
@@ -119,8 +121,10 @@ class NLMPCPositionController:
         self.plan = np.zeros((3, config.horizon))
         self.iterations = 0
         self._no_rate = np.full(3, np.nan)
+        self.unsettled: tuple[float, VehicleState, AttitudeThrustSetpoint, Vec] | None = None
 
     def reset(self, state: VehicleState, reference: Reference) -> None:
+        self.unsettled = None
         self.observer.reset(state.velocity)
         self.plan = np.zeros((3, self.config.horizon))
 
@@ -149,7 +153,7 @@ class NLMPCPositionController:
         result: Vec = x
         return result
 
-    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+    def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
         cfg, v = self.config, state.velocity
         f_hat = self.observer.estimate(v) if cfg.offset_free else np.zeros(3)
         e0 = np.stack([state.position - reference.position, v - reference.velocity], axis=1)
@@ -158,11 +162,18 @@ class NLMPCPositionController:
         accel = self.plan[:, 0].copy()
         u = (accel - f_hat - self.f_k) / self.b
         setpoint, applied = setpoint_from_virtual_control(u, reference.yaw, self.model, cfg.limits)
-        if cfg.offset_free:
-            known = observer_input(
-                cfg.observer_input, self.model, setpoint, applied, state.regulated_attitude
-            )
-            self.observer.advance(dt, v, known + self.f_k)
+        self.unsettled = (dt, state, setpoint, applied) if cfg.offset_free else None
         estimate = f_hat if cfg.offset_free else self._no_rate
         internals = OuterLoopInternals(estimate, accel, reference.velocity, self._no_rate)
         return OuterLoopOutput(setpoint, internals)
+
+    def settle(self) -> None:
+        """Advance the offset-free variant's LESO on what :meth:`command` applied."""
+        if self.unsettled is None:  # the literal NLMPC has no observer
+            return
+        dt, state, setpoint, applied = self.unsettled
+        self.unsettled = None
+        known = observer_input(
+            self.config.observer_input, self.model, setpoint, applied, state.regulated_attitude
+        )
+        self.observer.advance(dt, state.velocity, known + self.f_k)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from groundctl.control.outer import OuterLoop
 from groundctl.control.poles import validate_poles
 from groundctl.control.thrust import attitude_from_body_z, limit_tilt
 from groundctl.control.types import (
@@ -183,7 +184,7 @@ def constrain_xy(first: Vec, second: Vec, limit: float) -> Vec:
     return first + s * second
 
 
-class PX4PIDPositionController:
+class PX4PIDPositionController(OuterLoop):
     """PX4's cascaded position → velocity PID → thrust vector → attitude."""
 
     def __init__(self, config: PX4PIDConfig, model: KnownModel, dt: float) -> None:
@@ -203,7 +204,7 @@ class PX4PIDPositionController:
         self.acc_sp = np.zeros(3)
         self.f_hat = np.full(3, np.nan)
         self.in_air = True
-        """PX4's land detector as the runtime knows it: the hover-thrust estimator only
+        """PX4's land detector (:meth:`land_detector`): the hover-thrust estimator only
         learns in the air (on the ground the thrust holds nothing up)."""
 
     def reset(self, state: VehicleState, reference: Reference) -> None:
@@ -220,8 +221,7 @@ class PX4PIDPositionController:
         hand the new hover thrust to the controller the way PX4's ``updateHoverThrust``
         does, shifting the vertical integrator so the thrust output does not jump.
 
-        PX4 also gates the estimator on its land detector; this controller cannot see
-        ground contact, so the runtime sets :attr:`in_air`."""
+        PX4 also gates the estimator on its land detector: :attr:`in_air`."""
         cfg, v = self.config, state.velocity
         commanded = self.prev_thrust_up > 0.0 and self.in_air
         slow = math.hypot(v[0], v[1]) < cfg.hte_vxy_thr and abs(v[2]) < cfg.hte_vz_thr
@@ -242,7 +242,10 @@ class PX4PIDPositionController:
         )
         return vel_sp
 
-    def step(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+    def land_detector(self, in_air: bool) -> None:
+        self.in_air = in_air
+
+    def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
         cfg, lim, g = self.config, self.config.limits, self.g
         alpha = dt / (dt + 1.0 / (2.0 * math.pi * cfg.vel_deriv_cutoff_hz))
         raw_dot = (state.velocity - self.prev_velocity) / dt
@@ -308,9 +311,3 @@ class PX4PIDPositionController:
         )
         internals = OuterLoopInternals(self.f_hat, acc_sp, vel_sp, np.full(3, np.nan))
         return OuterLoopOutput(setpoint, internals)
-
-
-def px4_in_air(t: float, position: Vec) -> bool:
-    """The runtime's stand-in for PX4's land detector, which gates the hover-thrust
-    estimator: airborne once the flight is 1 s old and 0.1 m up (NED ``z < −0.1``)."""
-    return t > 1.0 and float(position[2]) < -0.1
