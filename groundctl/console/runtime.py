@@ -22,7 +22,7 @@ import numpy as np
 
 from groundctl.console.status import LoopStats
 from groundctl.control.rotations import euler_from_quat
-from groundctl.flight.core import Phase, TickRow
+from groundctl.flight.core import Outcome, Phase, TickRow
 from groundctl.link.vehicle import TelemetrySnapshot
 from groundctl.mission.schema import Disturbance, Mission
 from groundctl.mission.vehicle_model import VehicleModel
@@ -347,13 +347,13 @@ class ConsoleRuntime:
         self.controls = FlightControls()
         model, vehicle_file = known_vehicle(mission, FlightSetup(vehicle_model=self.vehicle_model))
 
-        def on_phase(phase: Phase, cause: str) -> None:
+        def on_phase(phase: Phase, outcome: Outcome) -> None:
             with self._lock:
                 state.phase = phase.value
                 if phase == Phase.FAILSAFE:
-                    state.failsafe = cause
+                    state.failsafe = outcome.reason
                 elif phase == Phase.YIELDED:
-                    state.yielded = cause
+                    state.yielded = outcome.then or outcome.reason
 
         options = FlightOptions(
             controller, self.position_source, apply_disturbances=self.sim_vehicle is not None,

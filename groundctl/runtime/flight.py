@@ -162,8 +162,9 @@ class FlightOptions:
     receipts_port: int | None = None
     """Loopback UDP port on which sim-bridge reports when each setpoint arrived
     (``--sim``): the setpoint → vehicle latency in ticks.csv."""
-    on_phase: Callable[[Phase, str], None] | None = None
-    """Told of every phase the flight enters, with its cause (the console's banner)."""
+    on_phase: Callable[[Phase, Outcome], None] | None = None
+    """Told of every phase the flight enters, with the outcome so far (the console's
+    banner: the guard's reason, who took the vehicle)."""
 
     def __post_init__(self) -> None:
         if self.position_source not in ("mocap", "telemetry"):
@@ -383,7 +384,7 @@ class LiveFlight:
         for text in acts.events:
             self.tell(text)
             if "→" in text and self.opts.on_phase is not None:
-                self.opts.on_phase(self.core.phase, text.partition(": ")[2])
+                self.opts.on_phase(self.core.phase, self.core.outcome)
         for command in acts.commands:
             task = asyncio.ensure_future(self._command(command))
             self.tasks.add(task)
