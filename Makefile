@@ -24,9 +24,11 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-# pytest exits 5 when it collects nothing; make treats any non-zero exit as failure.
+# pytest exits 5 when it collects nothing; make treats any non-zero exit as failure. Two
+# workers (pytest-xdist): most of the suite's time is real-time flights waiting on the
+# clock, so two run side by side; worksteal evens out the long ones at the end.
 test: lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist worksteal
 
 # The paper's experiments with every controller (published, mission and re-tuned gains),
 # the per-step cost and the sim's speed; writes docs/results.md and its plots.

@@ -1,15 +1,15 @@
 """``groundctl fly`` as a real process against sim-bridge over UDP MAVLink and NatNet:
-the circle with every controller, the guard (mocap loss, geofence) and SIGKILL.
+the circle on both tick paths, the guard (mocap loss, geofence), Ctrl-C and SIGKILL.
 
 Bounds come from measurements, not hopes. The circle's RMSE bound for CFO-MCPCC is
 0.03 m: loopback runs over the CFO inner loop measure 3–4 mm with the circle's gains; the
 margin covers this kind of VM, where every process stalls for up to ~220 ms now and then.
-PX4-PID measured 38 mm on the same runs, so the bound tells the two apart.
 
-The other controllers fly over sim-bridge's PX4 loop on PX4 SIH's airframe, the one that
-reproduces PX4 SITL's attitude response (docs/px4-attitude-bode.png), and cfo-mcpcc flies
-the circle over both loops: a controller that would oscillate on PX4 fails here. Those
-flights name the identified vehicle file, so the stability check runs before arming.
+cfo-mcpcc also flies over sim-bridge's PX4 loop on PX4 SIH's airframe, the one that
+reproduces PX4 SITL's attitude response (docs/px4-attitude-bode.png): a controller that
+would oscillate on PX4 fails there. That flight names the identified vehicle file, so the
+stability check runs before arming. Every controller flies that loop in lockstep, through
+the same flight core (tests/flight/test_every_controller.py).
 """
 
 from __future__ import annotations
@@ -180,8 +180,10 @@ def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
 
 
 def test_circle_with_cfo_mcpcc_over_the_px4_loop(tmp_path: Path) -> None:
+    one_lap = tmp_path / "circle.toml"  # one lap of circle.toml: the same gains and guard
+    one_lap.write_text(CIRCLE.read_text().replace("laps = 2", "laps = 1"))
     code, out, err = finish(
-        groundctl(str(CIRCLE), "--sim", *PX4_LOOP, "--log-dir", str(tmp_path), cwd=tmp_path)
+        groundctl(str(one_lap), "--sim", *PX4_LOOP, "--log-dir", str(tmp_path), cwd=tmp_path)
     )
     assert code == 0, f"{out}\n{err[-3000:]}"
     (folder,) = flight_folders(tmp_path)
@@ -209,19 +211,21 @@ def test_the_paper_literal_observer_input_is_refused_on_the_px4_loop(tmp_path: P
     assert "arm:" not in err
 
 
-@pytest.mark.parametrize("controller", ["ieso-mcpcc", "ladrc", "nladrc", "nlmpc", "px4-pid"])
-def test_circle_with_every_other_controller_over_the_px4_loop(
-    tmp_path: Path, controller: str
+def test_a_controller_faster_than_the_pose_stream_ticks_at_the_missions_fixed_rate(
+    tmp_path: Path,
 ) -> None:
+    """NLADRC (registered at 250 Hz) ticks on deadlines at the mission's 100 Hz, not on
+    poses. Every controller flies the circle over the PX4 loop in lockstep through the
+    same core (tests/flight/test_every_controller.py); over the wire the shell is the same
+    for all, so one of them, on the fixed-rate path, flies here."""
     one_lap = tmp_path / "circle.toml"  # one lap of circle.toml: the same gains and guard
     one_lap.write_text(CIRCLE.read_text().replace("laps = 2", "laps = 1"))
     code, out, err = finish(
         groundctl(
             str(one_lap),
             "--sim",
-            *PX4_LOOP,
             "--controller",
-            controller,
+            "nladrc",
             "--log-dir",
             str(tmp_path),
             cwd=tmp_path,
@@ -230,11 +234,11 @@ def test_circle_with_every_other_controller_over_the_px4_loop(
     assert code == 0, f"{out}\n{err[-3000:]}"
     (folder,) = flight_folders(tmp_path)
     metrics = json.loads((folder / "metrics.json").read_text())
-    assert metrics["controller"] == controller and metrics["completed"]
-    # flown, not just survived: it followed the circle, within the lag the
-    # published LADRC gains give (k_A1 = 0.3 lags a 0.5 rad/s circle by ~0.9 m)
-    assert metrics["rmse_m"] < 1.2
-    assert "landed and disarmed" in (folder / "events.log").read_text()
+    assert metrics["controller"] == "nladrc" and metrics["completed"]
+    assert metrics["rmse_m"] < 0.5 and metrics["loop_rate_hz"] == 100.0
+    events = (folder / "events.log").read_text()
+    assert "fixed rate: the controller runs at 250 Hz, faster than the" in events
+    assert "loop: 100 Hz deadlines" in events and "landed and disarmed" in events
 
 
 def test_geofence_breach_holds(tmp_path: Path) -> None:
