@@ -190,7 +190,8 @@ async def test_mocap_loss_then_comm_loss(tmp_path: Path) -> None:
         await until(pilot, lambda: not app.last_view.telemetry.armed, 30, "down and disarmed")  # type: ignore[union-attr]
         await pilot.press("escape")
         assert app.runtime is not None and app.last_view is not None
-        assert app.last_view.heartbeat_age < 1.5  # 1 Hz heartbeats still arriving
+        # 1 Hz heartbeats still arriving (judged by one coming, not by a margin on a clock)
+        await until(pilot, lambda: app.last_view.heartbeat_age < 0.5, 5, "a heartbeat")  # type: ignore[union-attr]
         assert not banner(app).startswith(" COMM LOST ")
         app.runtime.stop_sim()
         await until(pilot, lambda: banner(app).startswith(" COMM LOST "),
