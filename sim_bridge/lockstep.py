@@ -140,6 +140,8 @@ class LockstepFlight:
     """The phases the flight went through, in order."""
     mission_span: tuple[float, float] = (math.nan, math.nan)
     """Simulated time (s) the mission began and ended (the core left MISSION)."""
+    left_in: str = ""
+    """The mode the vehicle was left in (the next flight starts from it)."""
 
     @property
     def mission_log(self) -> SimulationLog:
@@ -330,7 +332,7 @@ def fly(
     truth = np.array(outer.truth).reshape(len(outer.truth), 3)
     span = (core.began, ended if math.isfinite(ended) else sim.time)
     return LockstepFlight(outcome or core.outcome, tuple(events), sim.log(rows), truth,
-                          tuple(phases), span)  # fmt: skip
+                          tuple(phases), span, vehicle.status().mode)  # fmt: skip
 
 
 def fly_reference(

@@ -12,10 +12,9 @@ from pathlib import Path
 LATENCY_ONLY = [
     "Every figure is measured on this machine in loopback, on sim-bridge (our model of "
     "PX4, not PX4: PX4 SITL sends no receipts, so setpoint → vehicle exists only here), "
-    "by the command above: the floor first, with nothing else running, then three "
+    "by the command above: the floor first, with nothing else running, then two "
     "flights of `missions/circle.toml` with cfo-mcpcc under `groundctl fly --sim` "
-    "(sim-bridge on the same two cores): on mocap ticks with and without the next pose's "
-    "rehearsal, and at a fixed rate.",
+    "(sim-bridge on the same two cores): on mocap ticks, and at a fixed rate.",
     "",
 ]
 """The preamble of a page with the latency section alone (``docs/latency.md``)."""
@@ -48,7 +47,11 @@ def write_markdown(
         "Every outer-loop scenario is flown in the lockstep sim (1 kHz physics, 500 Hz CFO "
         "inner loop) through the loopback path's mocap (120 Hz, 0.3 mm noise, 5 ms latency, "
         "groundctl's velocity filter) and a 10 ms setpoint transport delay, same seed for "
-        "every controller. `published`: Tables 2–4 and PX4's defaults, flown under both "
+        "every controller, each flight decided by groundctl's flight core (the gates, the "
+        "guard, hold then land) flying sim-bridge's model of PX4 (its Hold and Land flown "
+        "by PX4's own position controller): a flight is lost when the guard trips, at the "
+        "time it trips, and is scored over the mission's window up to then (RMSE — when it "
+        "tripped before the window). `published`: Tables 2–4 and PX4's defaults, flown under both "
         "readings of the observer's known input — `commanded` (the virtual control sent, "
         "the paper's eq. 20) and `realised` (eq. 3 on the measured attitude times the "
         "commanded thrust); `mission`: the gains written (with reasons) in each scenario "

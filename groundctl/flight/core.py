@@ -247,6 +247,7 @@ class FlightCore:
         self.stepped_on: PoseSample | None = None
         self.previous_stamp: float | None = None
         self.unsettled: TickRow | None = None
+        self.land_when_held = False
         self.been_in_air = False
         self.ground_since: float | None = None
         self.pose: PoseSample | None = None
@@ -337,6 +338,10 @@ class FlightCore:
                 self._refuse(now, acts, f"the vehicle refused OFFBOARD: {result}")
         elif command.kind == "hold" and not ok and self.phase in (Phase.HOLD, Phase.FAILSAFE):
             self._land(now, acts, f"hold refused ({result}): landing at once")
+        elif command.kind == "hold" and self.land_when_held and self.phase == Phase.LANDING:
+            self.land_when_held = False
+            self.retry_at = now + LAND_RETRY
+            self._command("land", acts)
         elif command.kind == "land" and not ok and self.phase == Phase.LANDING:
             self.retry_at = now + LAND_RETRY
         return acts
@@ -554,13 +559,19 @@ class FlightCore:
         self._command("hold", acts)
 
     def _land(self, now: float, acts: Actions, cause: str, completed: bool = False) -> None:
-        if completed:
-            self.outcome = Outcome("completed", "completed", self._mission_time(now))
+        """Land; from the mission, Hold first and Land once it is answered: PX4 returns to
+        the mode it was in before Land when it has landed and disarmed, and left in
+        OFFBOARD it refuses the next arming."""
         acts.release = True
         self.authority.expect_disarm()
         self._to(Phase.LANDING, now, acts, cause)
         self.retry_at = now + LAND_RETRY
-        self._command("land", acts)
+        if completed:
+            self.outcome = Outcome("completed", "completed", self._mission_time(now))
+            self.land_when_held = True
+            self._command("hold", acts)
+        else:
+            self._command("land", acts)
 
     def _refuse(self, now: float, acts: Actions, reason: str) -> None:
         self.outcome = Outcome("refused", reason)

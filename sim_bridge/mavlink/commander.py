@@ -29,6 +29,9 @@ OFFBOARD_LOSS_ACTIONS = {
 }
 """COM_OBL_RC_ACT → mode; 6 (terminate) and 7 (disarm) stop the motors."""
 
+AUTO_ENDS = (modes.LAND, modes.TAKEOFF, modes.RTL)
+"""Modes that end by themselves (landed, at altitude, home)."""
+
 
 @dataclass(frozen=True)
 class Health:
@@ -53,6 +56,9 @@ class Commander:
         self.in_air_since_arming = False
         self.failsafe: str | None = None
         self.last_manual = -math.inf
+        self.before_auto: FlightMode = modes.HOLD
+        """The mode Land, Takeoff or Return was entered from: PX4 returns to it once it
+        has disarmed (seen on PX4 SITL a70a558: Land from OFFBOARD ends in OFFBOARD)."""
 
     def airborne(self, t: float) -> None:
         """The vehicle starts in the air (a simulation begun in hover): armed, holding."""
@@ -112,6 +118,8 @@ class Commander:
 
     def set_mode(self, mode: FlightMode) -> None:
         if mode != self.mode:
+            if mode in AUTO_ENDS and self.mode not in AUTO_ENDS:
+                self.before_auto = self.mode
             self.mode = mode
             self.say(INFO, f"Mode: {mode.name}")
 
@@ -149,7 +157,9 @@ class Commander:
             return DENIED
         self.armed = False
         self.say(INFO if not force else WARNING, "Disarmed" + (f": {reason}" if reason else ""))
-        if self.mode in (modes.LAND, modes.TAKEOFF, modes.RTL, modes.OFFBOARD_MODE):
+        if self.mode in AUTO_ENDS:  # PX4 goes back to the mode Land was entered from
+            self.set_mode(self.before_auto)
+        elif self.mode == modes.OFFBOARD_MODE:
             self.set_mode(modes.HOLD)
         return ACCEPTED
 

@@ -133,7 +133,8 @@ def test_a_flight_goes_through_every_phase_each_with_its_cause() -> None:
     assert all(r is not None and r.setpoint is not None and not r.tripped for r in rows)
     assert rows[-1].t == pytest.approx(flight.now - flight.core.began)
     flight.tick(flight.core.trajectory.duration)  # to the end of the trajectory
-    assert flight.core.phase == Phase.LANDING and flight.sent[-2:] == ["release", "land"]
+    # Hold, then Land once Hold is answered: PX4 returns to Land's mode when disarmed
+    assert flight.core.phase == Phase.LANDING and flight.sent[-3:] == ["release", "hold", "land"]
     flight.becomes(armed=False, in_air=False)  # PX4 lands and disarms by itself
     assert flight.core.phase == Phase.LANDED and flight.core.finished
     assert flight.core.outcome.kind == "completed" and flight.core.outcome.summary == "completed"
@@ -267,6 +268,7 @@ def test_a_land_into_a_silent_link_is_asked_again_once_the_vehicle_is_heard() ->
     flight.silent.add("land")
     flight.tick(flight.core.trajectory.duration)
     assert flight.core.phase == Phase.LANDING and flight.sent.count("land") == 1
+    assert flight.sent.index("hold") < flight.sent.index("land")
     flight.silent.clear()
     flight.tick(LAND_RETRY + 0.1)  # the first is still unanswered: no second on top of it
     assert flight.sent.count("land") == 1

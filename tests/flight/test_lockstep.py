@@ -90,6 +90,15 @@ def test_another_sources_hold_mid_mission_ends_groundctls_authority_in_the_simul
     assert flight.event_time("the vehicle disarmed") > 8.0 and flight.log.landed[-1]
 
 
+def test_a_completed_flight_leaves_px4_holding_on_the_ground_ready_for_the_next() -> None:
+    """Hold, then Land: PX4 returns to the mode Land came from once it has disarmed, and
+    left in OFFBOARD (Land straight from the mission) it would refuse the next arming."""
+    flight = fly()
+    assert flight.outcome.kind == "completed" and flight.left_in == "HOLD"
+    said = [text for _, text in flight.events]
+    assert said.index("hold: accepted") < said.index("land: accepted")
+
+
 def test_the_autopilots_own_position_controller_flies_as_a_flights_controller() -> None:
     flight = fly(name="px4-position")
     assert flight.outcome.kind == "completed"

@@ -113,6 +113,38 @@ def test_modes_needing_manual_control_or_a_mission_are_rejected():
     assert c.request_mode(modes.LAND, 0.0, ON_GROUND) == ACCEPTED
 
 
+def test_a_joystick_makes_the_manual_modes_possible_and_its_loss_is_a_failsafe():
+    """MANUAL_CONTROL counts where COM_RC_IN_MODE takes a joystick; lost for
+    COM_RC_LOSS_T in a manual mode, PX4 holds."""
+    c = Commander(ParamTable({"COM_RC_IN_MODE": 1}))
+    c.manual_signal(0.0)
+    assert c.request_mode(modes.POSITION, 0.1, ON_GROUND) == ACCEPTED
+    c.arm(0.1, ON_GROUND, force=False)
+    c.update(0.4, landed=False)
+    assert c.mode == modes.POSITION
+    c.update(0.6, landed=False)  # 0.6 s after the last input: COM_RC_LOSS_T is 0.5
+    assert c.mode == modes.HOLD and any("manual control lost" in m for _, m in c.messages)
+    ignored = Commander(ParamTable())  # COM_RC_IN_MODE 4: inputs disabled
+    ignored.manual_signal(0.0)
+    assert ignored.request_mode(modes.POSITION, 0.1, ON_GROUND) == TEMPORARILY_REJECTED
+
+
+def test_after_landing_px4_returns_to_the_mode_land_came_from():
+    """As PX4 SITL does: a Land from OFFBOARD ends, disarmed, in OFFBOARD (where the next
+    arming is refused); from Hold, in Hold."""
+    for before in (modes.OFFBOARD_MODE, modes.HOLD):
+        c = Commander(ParamTable())
+        c.offboard_signal(0.0)
+        c.request_mode(before, 0.0, ON_GROUND)
+        c.arm(0.0, ON_GROUND, force=False)
+        c.offboard_signal(0.9)
+        c.update(1.0, landed=False)
+        c.request_mode(modes.LAND, 1.0, ON_GROUND)
+        c.update(1.1, landed=True)
+        c.update(3.2, landed=True)  # COM_DISARM_LAND after touchdown
+        assert not c.armed and c.mode == before
+
+
 def test_attitude_target_follows_px4s_type_mask():
     q = [math.cos(0.1), math.sin(0.1), 0.0, 0.0]
     t = attitude_target(0b111, q, [0, 0, 0], 0.6, [0, 0, 0])
