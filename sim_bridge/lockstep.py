@@ -22,7 +22,7 @@ import numpy as np
 
 from groundctl.control.filters import VelocityFilter
 from groundctl.control.outer import OuterLoopController
-from groundctl.control.rotations import quat_multiply
+from groundctl.control.rotations import quat_from_euler, quat_multiply
 from groundctl.control.thrust import body_z_horizontal, realised_virtual_control
 from groundctl.control.types import ConfigError, KnownModel, Reference, Setpoint, Vec
 from groundctl.flight.core import (
@@ -43,7 +43,6 @@ from sim_bridge.mavlink import modes
 from sim_bridge.mavlink.commander import ACCEPTED
 from sim_bridge.mavlink.setpoints import AttitudeTarget, PositionTarget
 from sim_bridge.sim import MocapModel, Simulation, SimulationLog
-from sim_bridge.sim import Setpoint as InnerSetpoint
 
 MODE_NAMES = {
     modes.HOLD: "HOLD", modes.LAND: "LAND", modes.OFFBOARD_MODE: "OFFBOARD",
@@ -92,7 +91,7 @@ class MocapSampler:
     def _deliver(self, taken: tuple[float, Vec, Vec], arrived: float) -> None:
         stamp, position, attitude = taken
         velocity = self.velocity.update(stamp, position)
-        finite = bool(np.all(np.isfinite(position)) and np.all(np.isfinite(velocity)))
+        finite = math.isfinite(float(position.sum() + velocity.sum()))  # a NaN or inf sums so
         self.current = PoseSample("sim", position, attitude, velocity, finite, arrived, stamp,
                                   self.model.latency)  # fmt: skip
         self.arrivals.append(arrived)
@@ -234,7 +233,7 @@ class _Vehicle:
             self.autopilot.position_target(target)
             return
         roll, pitch, yaw, thrust = setpoint.attitude_thrust()
-        attitude = InnerSetpoint.from_euler(roll, pitch, yaw, thrust).attitude
+        attitude = quat_from_euler(roll, pitch, yaw)
         self.autopilot.attitude_target(AttitudeTarget(attitude, np.zeros(3), thrust))
 
     def carry_out(self, command: Command) -> bool:
@@ -321,7 +320,7 @@ def fly(
             sim.advance(sim.dt_inner)
             if sampler is not None:
                 sampler.observe(sim)
-        if not np.all(np.isfinite(sim.x)):
+        if not math.isfinite(float(sim.x.sum())):  # a NaN or inf anywhere sums so
             outcome = Outcome("lost", "diverged (non-finite state)", core.t)
             break
         if sim.time > limit:
