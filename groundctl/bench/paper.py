@@ -92,6 +92,11 @@ class BenchRun:
     disturbance."""
     paper: dict[str, Any] = field(default_factory=dict)
     """The paper's figures for this controller, if it reports any."""
+    phases: list[str] = field(default_factory=list)
+    """The flight core's phases, in order (preflight … landed), for an outer flight."""
+    events: list[tuple[float, str]] = field(default_factory=list)
+    """The flight core's events with their mission times: every transition with its
+    cause, every command's answer (an outer flight)."""
     trace: dict[str, Vec] | None = field(default=None, repr=False, compare=False)
     """Time series (not part of the JSON report): outer ticks for the plots; the scored
     window's f̂ and f_true for payload-roll."""
@@ -183,7 +188,8 @@ def run_outer(
         max_err_m=list(metrics["max_err_m"]),  # type: ignore[call-overload]
         f_hat_rms_error=_observer_error(log.f_hat_velocity, f_true, keep),
         paper={} if variant else {k: v[name] for k, v in scenario.paper.items() if name in v},
-        trace=trace,
+        trace=trace, phases=[str(p) for p in flight.phases],
+        events=[(round(t, 3), text) for t, text in flight.events],
     )  # fmt: skip
 
 

@@ -49,7 +49,7 @@ def guard_reason(
     cos_tilt = (1.0 - 2.0 * (x * x + y * y)) / (w * w + x * x + y * y + z * z)
     tilt = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
     if tilt > limits.max_tilt_deg:
-        return f"tilt {tilt:.0f}° above {limits.max_tilt_deg:g}°"
+        return f"tilt {tilt:.1f}° above {limits.max_tilt_deg:g}°"
     if tick_late > limits.late_loop:
         return f"control loop {tick_late * 1e3:.0f} ms late (limit {limits.late_loop * 1e3:.0f})"
     return None

@@ -162,6 +162,25 @@ def test_a_stored_row_flies_again_to_the_same_result(flown: dict[str, Any]) -> N
             assert _same(again[key], stored[key]), (key, again[key], stored[key])
 
 
+def test_a_flight_whose_guard_trips_records_the_guard_the_hold_and_the_landing() -> None:
+    """PX4-PID in a 20 m/s wind tilts past the guard's limit within 2 s: the row's loss
+    and its time are the flight core's guard, and what followed is in the row, as on the
+    vehicle: PX4 held, was asked to land after land_after_hold, landed and disarmed."""
+    campaign = load_campaign(SMALL)
+    gale = {"controller": "px4-pid", "gains": "published", "wind_speed": 20.0}
+    row = dict(campaign.rows()[0]) | gale
+    out = fly_row(row, campaign.scenarios[row["scenario"]])
+    assert out["status"] == "lost" and out["lost_control"]
+    assert out["phases"] == "preflight mission failsafe landing landed"
+    events = out["events"].splitlines()
+    guard = next(i for i, e in enumerate(events) if "mission → failsafe: GUARD: " in e)
+    assert float(events[guard].split(" s:")[0]) == pytest.approx(out["lost_at"], abs=1e-3)
+    assert out["reason"].split(" at t = ")[0] in events[guard]
+    after = [e.split(": ", 1)[1] for e in events[guard + 1 :]]
+    assert after[0] == "hold: accepted" and after[1].startswith("failsafe → landing")
+    assert "land: accepted" in after and after[-1] == "landing → landed: landed and disarmed"
+
+
 def test_the_report_matches_the_database(flown: dict[str, Any]) -> None:
     import duckdb
 

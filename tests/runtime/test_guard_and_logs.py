@@ -31,7 +31,7 @@ def sample(position=(0.0, 0.0, -1.0), roll=0.0, age=0.01, now=100.0):
         ({}, 0.0, 20.0, "mocap rate 20 Hz outside"),
         ({"position": (6.0, 0.0, -1.0)}, 0.0, 120.0, "geofence"),
         ({"position": (0.0, 0.0, -4.2)}, 0.0, 120.0, "geofence"),
-        ({"roll": math.radians(50)}, 0.0, 120.0, "tilt 50°"),
+        ({"roll": math.radians(50)}, 0.0, 120.0, "tilt 50.0° above 40°"),
         ({"position": (0.0, 0.0, 0.7)}, 0.0, 120.0, "geofence"),
         ({}, 0.5, 120.0, "control loop 500 ms late"),
     ],

@@ -16,9 +16,9 @@ from sim_bridge.sim import MocapModel
 
 RESULTS: dict[str, str] = {
     "status": "completed, lost (control) or refused (a setting the library refuses)",
-    "lost_control": "the guard's verdict on the flight",
-    "reason": "what was lost (tilt, geofence, crashed, diverged), or why refused",
-    "lost_at": "s of mission time control was lost",
+    "lost_control": "the guard tripped (the flight core's verdict; it then held and landed)",
+    "reason": "the guard's reason (tilt, geofence, on the ground, mocap, diverged), or why refused",
+    "lost_at": "s of mission time the guard tripped",
     "duration_s": "s scored",
     "rmse_m": "3-D position RMSE over the mission's tracking window",
     **{
@@ -30,6 +30,8 @@ RESULTS: dict[str, str] = {
     "observer_input": "what the observer reads as known input (commanded, realised, none)",
     "gains_flown": "the set flown: mission gains the scenario file does not write are the "
     "published ones",
+    "phases": "the flight core's phases, in order (preflight mission failsafe landing landed)",
+    "events": "the flight core's events, 'mission time s: text', one per line",
     "wall_s": "s of wall time the flight took",
     "cpu_s": "s of CPU the flight took",
 }
@@ -135,6 +137,8 @@ def fly_row(
             "duration_s": 0.0,
             "rmse_m": math.nan,
             "observer_input": "none",
+            "phases": "",
+            "events": "",
         }
         axes, fhat = {"rmse": nan3, "mae": nan3, "max": nan3}, nan3
     else:
@@ -146,6 +150,8 @@ def fly_row(
             "duration_s": run.duration_s,
             "rmse_m": run.rmse_m,
             "observer_input": run.observer_input,
+            "phases": " ".join(run.phases),
+            "events": "\n".join(f"{t:.3f} s: {text}" for t, text in run.events),
         }
         axes = {"rmse": run.rmse_axes_m, "mae": run.mae_m, "max": run.max_err_m}
         fhat = run.f_hat_rms_error or nan3
