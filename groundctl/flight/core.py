@@ -248,7 +248,6 @@ class FlightCore:
         self.previous_stamp: float | None = None
         self.unsettled: TickRow | None = None
         self.land_when_held = False
-        self.been_in_air = False
         self.ground_since: float | None = None
         self.pose: PoseSample | None = None
         self.status: VehicleStatus | None = None
@@ -293,8 +292,6 @@ class FlightCore:
         """Telemetry changed: is groundctl still in charge?"""
         acts = Actions()
         self.status = status
-        if status.in_air:
-            self.been_in_air = True
         if self.finished:
             return acts
         if self.phase == Phase.YIELDED:
@@ -511,15 +508,16 @@ class FlightCore:
         return step
 
     def _ground_contact(self, now: float, t: float, status: VehicleStatus) -> str | None:
-        """On the ground inside the tracking window, having been in the air: a crash."""
+        """On the ground inside the tracking window (the reference is in the air there),
+        for longer than a touch: a crash, or a vehicle that never took off."""
         start, end = self.plan.tracking_window
-        if status.in_air or not self.been_in_air or not start <= t <= end:
+        if status.in_air or not start <= t <= end:
             self.ground_since = None
             return None
         if self.ground_since is None:
             self.ground_since = now
         if now - self.ground_since > self.plan.guard.ground_contact:
-            return f"on the ground at t = {t:.1f} s, inside the mission"
+            return "on the ground inside the mission"
         return None
 
     def _landing(self, now: float, status: VehicleStatus, acts: Actions) -> None:

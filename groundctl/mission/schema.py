@@ -75,8 +75,9 @@ class GuardLimits:
     land_after_hold: float = 2.0
     """s in hold before the guard lands."""
     ground_contact: float = 0.5
-    """s the vehicle may report itself on the ground, having been in the air, inside the
-    mission's tracking window before the guard calls it a crash."""
+    """s the vehicle may report itself on the ground inside the mission's tracking window
+    (where the reference is in the air) before the guard calls it a crash: a touch is
+    not one (PX4's own land detector takes longer than that to say landed)."""
     retake: tuple[str, ...] = ()
     """Modes (of :data:`RETAKE_MODES`) another source may switch the vehicle to without
     ending groundctl's authority: groundctl asks for OFFBOARD again and flies on. Off by

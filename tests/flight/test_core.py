@@ -316,7 +316,14 @@ def test_on_the_ground_inside_the_mission_is_a_crash_the_guard_catches() -> None
     assert flight.core.phase == Phase.MISSION  # a moment's flag is not a crash
     flight.tick(0.2)
     assert flight.core.phase == Phase.FAILSAFE
-    assert flight.core.outcome.reason.startswith("on the ground at t = ")
+    assert flight.core.outcome.reason == "on the ground inside the mission"
+    never = Flight()  # a vehicle that never takes off is not flying the mission either
+    never.tick()
+    start = never.core.plan.tracking_window[0]
+    never.tick(start - 0.1)
+    assert never.core.phase == Phase.MISSION  # the takeoff: on the ground is no fault yet
+    never.tick(0.7)
+    assert never.core.outcome.reason == "on the ground inside the mission"
 
 
 def test_the_schedule_and_the_excitation_go_out_at_their_mission_times() -> None:
