@@ -213,8 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=_niceness,
         default=0,
         metavar="N",
-        help="run N steps below normal priority, 0-19 (groundctl --sim passes 10: on a "
-        "2-core machine the flight loop must not wait for the simulator)",
+        help="run N steps below normal priority, 0-19 (groundctl --sim runs it at its own "
+        "priority: niced, it falls behind real time when other programs load the cores)",
     )
     links.add_argument(
         "--setpoint-receipts",

@@ -246,8 +246,10 @@ def report(folder: str | Path, plots: Path | None = None) -> tuple[str, list[Pat
     lines = [
         f"{len(rows)} flights of `{source}` ({lost} lost control), stored in "
         f"`{Path(folder) / 'flights.duckdb'}`; vehicle: sim-bridge's lockstep simulation "
-        "(sim_bridge.sim, the 6-DOF model sim-bridge flies, seen through the loopback "
-        "path's mocap), not PX4.",
+        "(sim_bridge.lockstep: the 6-DOF model sim-bridge flies and its model of PX4, "
+        "seen through the loopback path's mocap), not PX4; every flight decided by "
+        "groundctl's flight core, lost control = its guard tripped (then it held and "
+        "landed, in the simulator).",
         "",
         f"Runs: {len(runs)}, {sum(r['flights'] for r in runs)} flights flown in "
         f"{flown_seconds / 60:.1f} min of wall time"
