@@ -291,7 +291,7 @@ class FlightCore:
     def observe(self, now: float, status: VehicleStatus) -> Actions:
         """Telemetry changed: is groundctl still in charge?"""
         acts = Actions()
-        self.status = status
+        before, self.status = self.status, status
         if self.finished:
             return acts
         if self.phase == Phase.YIELDED:
@@ -307,6 +307,10 @@ class FlightCore:
             return acts
         cause = self.authority.judge(status.armed, status.mode, now)
         if cause is None:
+            return acts
+        on_the_ground = before is not None and before.armed and not before.in_air
+        if self.phase == Phase.MISSION and on_the_ground and not status.armed:
+            self._disarmed_on_the_ground(now, acts)
             return acts
         if self.phase == Phase.MISSION and status.mode in self.plan.guard.retake:
             acts.events.append(f"{cause}: re-taking control (the mission's [guard] retake)")
@@ -576,6 +580,22 @@ class FlightCore:
         if self.phase in (Phase.ARMING, Phase.OFFBOARD):
             acts.release = True  # no stream left behind for PX4 to take OFFBOARD on
         self._to(Phase.REFUSED, now, acts, f"REFUSED: {reason}")
+        self.finished = True
+
+    def _disarmed_on_the_ground(self, now: float, acts: Actions) -> None:
+        """The vehicle disarmed itself where it stood (PX4's COM_DISARM_LAND, 2 s on the
+        ground): after the scored window that ends the mission's own landing; before it
+        end, the mission was not flown, a loss as the guard's ground check would call it."""
+        t = self._mission_time(now)
+        acts.release = True
+        acts.setpoint = None
+        if t >= self.plan.tracking_window[1]:
+            self.outcome = Outcome("completed", "", t)
+            self._to(Phase.LANDED, now, acts, "landed: the vehicle disarmed itself on the ground")
+        else:
+            reason = "disarmed on the ground inside the mission"
+            self.outcome = Outcome("lost", reason, t)
+            self._to(Phase.LANDED, now, acts, f"LOST: {reason} at t = {t:.1f} s")
         self.finished = True
 
     def _yield(self, now: float, cause: str, acts: Actions) -> None:

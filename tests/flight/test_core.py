@@ -215,6 +215,28 @@ def test_a_disarm_nobody_asked_for_is_a_yield_and_quitting_after_one_sends_nothi
     assert "operator quit" in other.events[-1]
 
 
+def test_a_vehicle_that_disarms_itself_on_the_ground_ends_the_flight_not_a_yield() -> None:
+    """PX4 disarms a vehicle 2 s on the ground (COM_DISARM_LAND): after the scored window
+    that is the mission's own landing, completed; before its end the mission was not
+    flown, a loss. Either way nothing more is sent."""
+    end = Flight().core.plan.tracking_window[1]
+    landed = Flight()
+    landed.airborne_mission()
+    landed.tick(end - 5.0 + 0.5)
+    landed.becomes(in_air=False)
+    landed.becomes(armed=False)
+    assert landed.core.phase == Phase.LANDED and landed.core.finished
+    assert landed.core.outcome.kind == "completed"
+    hopped = Flight()
+    hopped.airborne_mission()
+    hopped.becomes(in_air=False)
+    before = len(hopped.sent)
+    hopped.becomes(armed=False)
+    assert hopped.core.outcome.kind == "lost" and hopped.core.finished
+    assert hopped.core.outcome.reason == "disarmed on the ground inside the mission"
+    assert hopped.sent[before:] == ["release"]
+
+
 def test_the_mode_asked_for_may_show_late_but_not_never() -> None:
     """OFFBOARD accepted while the heartbeat still says HOLD: tolerated for CONFIRM s after
     the acceptance; still HOLD after that, someone switched it back."""
