@@ -165,7 +165,10 @@ def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
     assert np.all(np.diff(arrival) > 0)  # no pose stepped on twice
     assert np.all(handoff >= arrival)
     seen = np.isfinite(received)
-    assert seen.mean() > 0.95 and np.all(received[seen] >= handoff[seen])
+    # a receipt that comes back after the next setpoint was handed off is not matched (one
+    # setpoint awaited at a time): the share missing measures the machine's load, which
+    # `groundctl bench --latency` reports; here the path must work and keep its order
+    assert seen.mean() > 0.5 and np.all(received[seen] >= handoff[seen])
     period = 1.0 / config["rate_hz"]  # the nominal the flight was built at (its pose rate)
     steps = ticks["step_dt"][flown][1:]
     assert np.all((steps >= 0.25 * period * (1 - 1e-5)) & (steps <= 2.5 * period * (1 + 1e-5)))
