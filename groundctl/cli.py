@@ -284,6 +284,7 @@ def _setup(args: argparse.Namespace) -> Any:
         sim_vehicle=args.vehicle, force=getattr(args, "force", False),
         tick=getattr(args, "tick", "auto"),
         vehicle_model=load_vehicle_model(args.model) if args.model else None,
+        frame=mocap_frame(args), skip_gates=frozenset(args.skip_gate), gate_wait=args.gate_wait,
     )  # fmt: skip
 
 
@@ -542,6 +543,66 @@ def _vehicle_options(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+def _frame_and_gate_options(parser: argparse.ArgumentParser) -> None:
+    """How the mocap's poses become NED, and the gates before arming (fly, identify)."""
+    from groundctl.runtime.flight import GATE_WAIT, SKIPPABLE_GATES
+    from labspec.frames import WORLDS
+
+    parser.add_argument(
+        "--mocap-frame", choices=list(WORLDS), default="motive-y-up",
+        help="the mocap's axes: motive-y-up (Motive's default), z-up-enu, z-up-flu, ned "
+        "(default: motive-y-up; the gates name the one that fits when it is wrong)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--mocap-yaw", type=_degrees, default=0.0, metavar="DEG",
+        help="the mocap world's forward axis DEG about down from the mission's north",
+    )  # fmt: skip
+    parser.add_argument(
+        "--mocap-body-yaw", type=_degrees, default=0.0, metavar="DEG",
+        help="the rigid body's forward axis DEG right of the vehicle's nose",
+    )  # fmt: skip
+    parser.add_argument(
+        "--skip-gate", action="append", default=[], choices=list(SKIPPABLE_GATES),
+        metavar="NAME", help=f"arm although this gate fails (repeatable; said in events.log): "
+        f"{', '.join(SKIPPABLE_GATES)}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--gate-wait", type=_seconds, default=GATE_WAIT, metavar="S",
+        help=f"s a failing gate may take to pass before the flight is refused (default "
+        f"{GATE_WAIT:g})",
+    )  # fmt: skip
+
+
+def _degrees(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of degrees") from None
+    if not -360.0 <= value <= 360.0:
+        raise argparse.ArgumentTypeError(f"{value:g}° is outside -360..360")
+    return value
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not 0.0 <= value <= 600.0:
+        raise argparse.ArgumentTypeError(f"{value:g} s is outside 0..600")
+    return value
+
+
+def mocap_frame(args: argparse.Namespace) -> Any:
+    """The frame convention the options name."""
+    from groundctl.control.rotations import quat_from_euler
+    from labspec.frames import FrameConvention
+
+    align = quat_from_euler(0.0, 0.0, math.radians(args.mocap_body_yaw))
+    return FrameConvention(args.mocap_frame, math.radians(args.mocap_yaw),
+                           tuple(float(v) for v in align))  # fmt: skip
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="groundctl",
@@ -622,6 +683,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("mission", help="a mission file, e.g. missions/circle.toml")
     fly.add_argument("--sim", action="store_true", help="start sim-bridge in loopback and fly it")
     _vehicle_options(fly)
+    _frame_and_gate_options(fly)
     fly.add_argument(
         "--vehicle", default=None, metavar="NAME|FILE",
         help="with --sim: sim-bridge's airframe instead of the mission's (e.g. px4-sih)",
@@ -655,6 +717,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     identify.add_argument("--sim", action="store_true", help="identify sim-bridge in loopback")
     _vehicle_options(identify)
+    _frame_and_gate_options(identify)
     identify.add_argument("--vehicle", default="standard", help="sim-bridge preset (--sim)")
     identify.add_argument(
         "--out", default="vehicle.toml", metavar="FILE", help="vehicle file to write"

@@ -11,6 +11,7 @@ guard's hold and landing act in the simulator as they do on the vehicle.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,18 @@ from sim_bridge.mavlink.setpoints import AttitudeTarget, PositionTarget
 from sim_bridge.sim import Setpoint, Simulation
 
 TICK = 0.01
+FAILURE_REPEAT = 5.0
+"""s between repeats of an outstanding preflight failure's STATUSTEXT while disarmed."""
+
+
+@dataclass(frozen=True)
+class SetupFaults:
+    """A lab's set-up gone wrong on purpose, for the gates before arming to find."""
+
+    estimate_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """m added to the vehicle's own position estimate (a local origin not the mocap's)."""
+    preflight_failure: str | None = None
+    """A pre-arm check that fails until the vehicle restarts, in PX4's words."""
 """s between commander/navigator updates (PX4's position controller runs at 100 Hz)."""
 
 
@@ -36,15 +49,19 @@ class Autopilot:
     update and hands the inner loop its setpoint. A vehicle that starts on the ground
     starts disarmed; one that starts in the air, armed and holding."""
 
-    def __init__(self, sim: Simulation, params: ParamTable, seed: int) -> None:
+    def __init__(
+        self, sim: Simulation, params: ParamTable, seed: int, faults: SetupFaults = SetupFaults()
+    ) -> None:
         self.sim = sim
+        self.faults = faults
+        self.failure_said = -math.inf
         self.params = params
         self.model = sim.vehicle.known_model()
         self.commander = Commander(params)
         if not sim.landed:  # a simulation begun in the air: armed, in Hold
             self.commander.airborne(sim.time)
         self.sim.armed = self.commander.armed
-        self.estimator = PositionEstimator(seed)
+        self.estimator = PositionEstimator(seed, offset=faults.estimate_offset)
         self.estimate = self._estimate()
         self.controller: Any = None
         """PX4's position controller, built when first needed (its parameters may change:
@@ -75,7 +92,7 @@ class Autopilot:
     def health(self) -> Health:
         roll, pitch, _ = euler_from_quat(self.sim.x[6:10])
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))))
-        return Health(self.estimate.valid, tilt, self.sim.landed)
+        return Health(self.estimate.valid, tilt, self.sim.landed, self.faults.preflight_failure)
 
     # -- commands ----------------------------------------------------------------------
     def request_mode(self, mode: FlightMode) -> int:
@@ -180,6 +197,10 @@ class Autopilot:
     def tick(self) -> None:
         """Every TICK: estimate, commander, and the setpoint for the next 10 ms."""
         self.estimate = self._estimate()
+        failure = self.faults.preflight_failure
+        if failure and not self.commander.armed and self.sim.time >= self.failure_said + FAILURE_REPEAT:
+            self.failure_said = self.sim.time
+            self.commander.say(CRITICAL, f"Preflight Fail: {failure}")
         before = self.commander.mode
         was_armed = self.commander.armed
         self.commander.update(self.sim.time, self.sim.landed)

@@ -95,6 +95,13 @@ def add_mocap_arguments(parser: argparse.ArgumentParser, group: argparse._Argume
         "--mocap-rate", type=number(1.0, 1000.0), default=120.0, metavar="HZ", help="default: 120"
     )
     mocap.add_argument("--mocap-up", choices=("y", "z"), default="y", help="Motive's up axis")
+    mocap.add_argument(
+        "--mocap-yaw",
+        type=number(-360.0, 360.0),
+        default=0.0,
+        metavar="DEG",
+        help="the mocap world turned DEG about down from north (default 0)",
+    )
     mocap.add_argument("--mocap-data-port", type=PORT, default=1511, metavar="PORT")
     mocap.add_argument("--mocap-unicast", action="store_true", help="unicast to connected clients")
     mocap.add_argument(
@@ -198,6 +205,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="NAME=VALUE",
         help="initial parameter value, e.g. COM_OF_LOSS_T=0.5 (repeatable)",
+    )
+    faults = parser.add_argument_group("a lab's set-up gone wrong (for the gates before arming)")
+    faults.add_argument(
+        "--estimate-offset",
+        type=_triple,
+        default=(0.0, 0.0, 0.0),
+        metavar="N,E,D",
+        help="m added to the vehicle's own position estimate (its origin not the mocap's)",
+    )
+    faults.add_argument(
+        "--preflight-fail",
+        metavar="TEXT",
+        help="a pre-arm check that keeps failing, said as PX4 says it: 'Preflight Fail: TEXT'",
     )
     run.add_argument("--duration", type=POSITIVE, metavar="S", help="stop after S wall seconds")
     run.add_argument("--quiet", action="store_true", help="no status line")
@@ -313,6 +333,7 @@ def mocap_options(args: argparse.Namespace) -> MocapOptions | None:
         multicast=not args.mocap_unicast,
         rate_hz=args.mocap_rate,
         up_axis=args.mocap_up,
+        yaw_offset_deg=args.mocap_yaw,
         position_noise=args.mocap_noise * 1e-3,
         latency=args.mocap_latency * 1e-3,
         drop_probability=args.mocap_drop,
@@ -367,6 +388,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         file=sys.stderr,
         flush=True,
     )
+    from sim_bridge.autopilot import SetupFaults
     from sim_bridge.mavlink.vehicle import PX4Vehicle, VehicleOptions
 
     try:
@@ -379,6 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             params=dict(args.param),
             seed=args.seed,
             receipts=args.setpoint_receipts,
+            faults=SetupFaults(args.estimate_offset, args.preflight_fail or None),
         )
         vehicle = PX4Vehicle(options)
     except ConfigError as err:

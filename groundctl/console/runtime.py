@@ -355,12 +355,12 @@ class ConsoleRuntime:
                 elif phase == Phase.YIELDED:
                     state.yielded = outcome.then or outcome.reason
 
-        options = FlightOptions(
+        options = session.flight_options(FlightOptions(
             controller, self.position_source, apply_disturbances=self.sim_vehicle is not None,
             attitude_loop=vehicle_file.attitude_loop if vehicle_file is not None else None,
             receipts_port=self._sim_urls.receipts_port if self._sim is not None else None,
             on_phase=on_phase,
-        )  # fmt: skip
+        ))  # fmt: skip
         try:
             result = await fly(
                 mission, session.link, session.source, model, self.log_root, options,

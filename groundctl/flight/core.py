@@ -1,7 +1,7 @@
 """The flight core (DESIGN 6.1): one state machine decides every flight — live, in the
 console, in ``groundctl identify`` and in the lockstep simulator — and the shells around
 it only feed it and carry out what it returns. No I/O, no asyncio, no wall clock: every
-call is given ``now``.
+call is given ``now``. The gates before arming are :mod:`groundctl.flight.gates`.
 
     PREFLIGHT (gates) → ARMING → OFFBOARD → MISSION → HOLD | FAILSAFE → LANDING → LANDED
                  └──────────── any state ────────────→ YIELDED  (someone else is in charge)
@@ -32,6 +32,7 @@ from groundctl.control.types import (
     VehicleState,
 )
 from groundctl.flight.authority import Authority
+from groundctl.flight.gates import Disagreement, Gate, GateSettings, GateView, VehicleHealth, judge
 from groundctl.flight.guard import guard_reason
 from groundctl.mission.schema import Disturbance, GuardLimits, Mission, MissionError
 from groundctl.mocap.source import PoseSample
@@ -85,6 +86,9 @@ class VehicleStatus:
     """s since any telemetry."""
     attitude: Vec | None = None
     """The autopilot's own attitude estimate, when fresh (the realised observer input)."""
+    estimate: Vec | None = None
+    """The autopilot's own local position (NED), when fresh and valid."""
+    health: VehicleHealth | None = None
 
 
 @dataclass(frozen=True)
@@ -179,6 +183,7 @@ class FlightPlan:
     """Mission time → (roll rad, pitch rad, normalised thrust) added to every setpoint."""
     disarm_timeout: float = 30.0
     """s after landing starts for the vehicle to disarm."""
+    gates: GateSettings = field(default_factory=GateSettings)
 
     @classmethod
     def for_mission(
@@ -251,6 +256,14 @@ class FlightCore:
         self.ground_since: float | None = None
         self.pose: PoseSample | None = None
         self.status: VehicleStatus | None = None
+        self.gates: list[Gate] = []
+        """The gates' newest judgement (PREFLIGHT)."""
+        self.gates_began = math.nan
+        self.gates_passing = math.nan
+        """``now`` since which every gate has passed."""
+        self.intervals: list[float] = []
+        self.last_arrival: float | None = None
+        self.disagreement = Disagreement()
 
     # -- inputs ------------------------------------------------------------------------
     def tick(
@@ -260,14 +273,17 @@ class FlightCore:
         pose_rate: float,
         status: VehicleStatus,
         deadline: float | None = None,
+        mocap: PoseSample | None = None,
     ) -> Actions:
-        """A new pose (or, at fixed rate, the tick's ``deadline``): the phase's work."""
+        """A new pose (or, at fixed rate, the tick's ``deadline``): the phase's work.
+        ``mocap``: the mocap's pose beside a pose that is not (``--position-source
+        telemetry``), which the gates compare with it."""
         acts = self.observe(now, status)
         self.pose, self.status = pose, status
         if self.phase == Phase.MISSION:
-            self._mission(now, pose, pose_rate, status, deadline, acts)
+            self._mission(now, pose, pose_rate, status, deadline, acts, mocap)
         elif self.phase == Phase.PREFLIGHT:
-            self._preflight(now, pose, status, acts)
+            self._preflight(now, pose, pose_rate, status, acts, mocap)
         elif self.phase in (Phase.ARMING, Phase.OFFBOARD):
             self._stand_by(now, pose, status, acts)
         elif self.phase in (Phase.HOLD, Phase.FAILSAFE):
@@ -383,27 +399,76 @@ class FlightCore:
 
     # -- phases ------------------------------------------------------------------------
     def _preflight(
-        self, now: float, pose: PoseSample | None, status: VehicleStatus, acts: Actions
+        self,
+        now: float,
+        pose: PoseSample | None,
+        pose_rate: float,
+        status: VehicleStatus,
+        acts: Actions,
+        mocap: PoseSample | None,
     ) -> None:
-        """The gates: a valid, fresh pose inside the geofence, a heard vehicle, a
-        reference from here that keeps the guard's limits."""
-        guard = self.plan.guard
-        if pose is None or not pose.valid:
-            return self._refuse(now, acts, "no valid pose: is the mocap streaming?")
-        reason = guard_reason(guard, pose, now, 0.0, 0.0, status.link_age)
-        if reason is not None:
-            return self._refuse(now, acts, f"before arming: {reason}")
+        """The gates (:func:`groundctl.flight.gates.judge`), then a reference from here that
+        keeps the guard's limits. A failing gate has the plan's ``gates.wait`` s to pass;
+        every gate must pass for ``gates.hold`` s in a row."""
+        settings = self.plan.gates
+        if math.isnan(self.gates_began):
+            self.gates_began = now
+        self._note_interval(pose)
+        mocap_pose, estimate = self._compared(pose, status, mocap)
+        view = GateView(now, mocap_pose, pose, estimate, status.attitude, status.health,
+                        pose_rate, self.intervals, status.link_age)  # fmt: skip
+        gates = judge(view, self.plan.guard, settings, self.plan.rate_window)
+        before = {g.name: g.state for g in self.gates}
+        for gate in gates:  # a failure, a recovery, a skip: once each
+            state = before.get(gate.name)
+            if (state != gate.state and "FAIL" in (state, gate.state)) or (
+                state is None and gate.state == "skipped"
+            ):
+                acts.events.append(gate.line)
+        self.gates = gates
+        failing = [g for g in gates if g.state == "FAIL"]
+        if failing:
+            self.gates_passing = math.nan
+            if now - self.gates_began >= settings.wait:
+                self._refuse(now, acts, "\n".join(g.line for g in failing))
+            return
+        if math.isnan(self.gates_passing):
+            self.gates_passing = now
+        if now - self.gates_passing < settings.hold:
+            return
+        assert pose is not None
         start = (float(pose.position[0]), float(pose.position[1]), 0.0)
         try:
             self.trajectory = self.plan.trajectory_from(start)
         except MissionError as err:
-            return self._refuse(now, acts, str(err))
+            return self._refuse(now, acts, f"gate reference: FAIL — {err}")
         self.authority.take_charge(status.mode)
-        self._to(Phase.ARMING, now, acts, "gates passed: pose, geofence, link, reference")
+        passed = ", ".join(g.name for g in gates if g.state == "pass")
+        unjudged = "; ".join(f"{g.name} ({g.text})" for g in gates if g.state == "n/a")
+        unjudged = f"; not judged: {unjudged}" if unjudged else ""
+        self._to(Phase.ARMING, now, acts, f"gates passed: {passed}, reference{unjudged}")
         self.arm_started = now
         self.authority.arming()
         self._stand_by(now, pose, status, acts)
         self._command("arm", acts)
+
+    def _note_interval(self, pose: PoseSample | None) -> None:
+        """The newest second of pose intervals, for the stream's jitter."""
+        if pose is None or pose.received == self.last_arrival:
+            return
+        if self.last_arrival is not None:
+            self.intervals.append(pose.received - self.last_arrival)
+            while sum(self.intervals) > 1.0:
+                self.intervals.pop(0)
+        self.last_arrival = pose.received
+
+    def _compared(
+        self, pose: PoseSample | None, status: VehicleStatus, mocap: PoseSample | None
+    ) -> tuple[PoseSample | None, Vec | None]:
+        """The mocap's pose and the vehicle's own position to compare with it."""
+        if self.plan.gates.pose_is_mocap:
+            return pose, status.estimate
+        return mocap, (None if pose is None else pose.position)
 
     def _stand_by(
         self, now: float, pose: PoseSample | None, status: VehicleStatus, acts: Actions
@@ -446,8 +511,10 @@ class FlightCore:
         status: VehicleStatus,
         deadline: float | None,
         acts: Actions,
+        mocap: PoseSample | None = None,
     ) -> None:
-        """One tick of the mission: the schedule, the guard, the controller's command."""
+        """One tick of the mission: the schedule, the guard (with the vehicle's estimate
+        against the mocap), the controller's command."""
         plan, trajectory = self.plan, self.trajectory
         assert trajectory is not None
         fresh = pose is not None and (not plan.on_mocap or pose is not self.stepped_on)
@@ -468,7 +535,8 @@ class FlightCore:
         reason = guard_reason(
             plan.guard, pose, now, late if t > 1.0 else 0.0, pose_rate, status.link_age,
             plan.rate_window,
-        ) or self._ground_contact(now, t, status)  # fmt: skip
+        ) or self._ground_contact(now, t, status) or self._estimate_apart(t, pose, status, mocap,
+                                                                           acts)  # fmt: skip
         reference = trajectory.at(t)
         if reason is not None:
             acts.row = TickRow(t, now, pose, pose_rate, reference, None, None, late, self.dt, True,
@@ -510,6 +578,24 @@ class FlightCore:
             step = min(max(stamp - self.previous_stamp, low), high)
         self.previous_stamp = stamp
         return step
+
+    def _estimate_apart(
+        self,
+        t: float,
+        pose: PoseSample | None,
+        status: VehicleStatus,
+        mocap: PoseSample | None,
+        acts: Actions,
+    ) -> str | None:
+        """The vehicle's own estimate against the mocap: a jump is an event, a distance
+        above the guard's limit a reason to stop (PX4's Hold and Land fly on it)."""
+        distance, jumped = self.disagreement.look(*self._compared(pose, status, mocap))
+        if jumped is not None:
+            acts.events.append(f"t = {t:.1f} s: {jumped}")
+        limit = self.plan.guard.estimate_disagreement
+        if distance > limit:
+            return f"the vehicle's estimate is {distance:.2f} m from the mocap (limit {limit:g})"
+        return None
 
     def _ground_contact(self, now: float, t: float, status: VehicleStatus) -> str | None:
         """On the ground inside the tracking window (the reference is in the air there),
@@ -579,7 +665,7 @@ class FlightCore:
         self.outcome = Outcome("refused", reason)
         if self.phase in (Phase.ARMING, Phase.OFFBOARD):
             acts.release = True  # no stream left behind for PX4 to take OFFBOARD on
-        self._to(Phase.REFUSED, now, acts, f"REFUSED: {reason}")
+        self._to(Phase.REFUSED, now, acts, "REFUSED: " + reason.replace("\n", "; "))
         self.finished = True
 
     def _disarmed_on_the_ground(self, now: float, acts: Actions) -> None:

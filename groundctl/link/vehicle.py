@@ -27,6 +27,7 @@ import numpy as np
 
 from groundctl.control.types import ConfigError, Setpoint, Vec
 from groundctl.flight.core import VehicleStatus
+from groundctl.flight.gates import VehicleHealth
 from groundctl.mocap.source import MocapStats, PoseSample
 from labspec.ranges import obeys
 
@@ -70,10 +71,23 @@ class TelemetrySnapshot:
     uplink_loss: float = math.nan
     """Fraction of groundctl's packets the vehicle lost or could not parse, as it
     reports in SYS_STATUS.drop_rate_comm."""
+    preflight_failure: str | None = None
+    """PX4's newest ``Preflight Fail: …`` STATUSTEXT, without the prefix."""
+    preflight_failure_time: float = -math.inf
+    vision: bool | None = None
+    """SYS_STATUS's vision position sensor healthy; None: not reported present."""
 
 
 ATTITUDE_FRESH = 0.05
 """s the autopilot's own attitude estimate counts as current (it streams at 200 Hz)."""
+POSITION_FRESH = 0.2
+"""s its local position counts as current (PX4 streams it at 30 Hz to an API link)."""
+FAILURE_OUTSTANDING = 10.0
+"""s a ``Preflight Fail`` counts as outstanding once heard (PX4 says it again on every
+arming attempt); as long as PX4 reports itself not armable, the newest one stays."""
+PREFLIGHT_FAIL = "Preflight Fail:"
+VISION_POSITION = 128
+"""MAV_SYS_STATUS_SENSOR_VISION_POSITION."""
 
 TELEMETRY_COLUMNS = [
     "time", "mode", "armed", "in_air", "north", "east", "down", "v_north", "v_east", "v_down",
@@ -137,7 +151,7 @@ class VehicleLink:
             "battery": lambda b: self._update(
                 battery_voltage=float(b.voltage_v), battery_percent=float(b.remaining_percent)
             ),
-            "status_text": lambda s: self.on_event(f"vehicle says [{s.type.name}] {s.text}"),
+            "status_text": self._on_status_text,
             "health": lambda h: self._update(
                 armable=bool(h.is_armable), local_position_ok=bool(h.is_local_position_ok)
             ),
@@ -169,8 +183,20 @@ class VehicleLink:
             self._update(heartbeat_time=time.monotonic())
 
     def _on_sys_status(self, message: Any) -> None:
-        drop = json.loads(message.fields_json).get("drop_rate_comm", 0)
-        self._update(uplink_loss=float(drop) / 10000.0)
+        fields = json.loads(message.fields_json)
+        present = int(fields.get("onboard_control_sensors_present", 0)) & VISION_POSITION
+        healthy = int(fields.get("onboard_control_sensors_health", 0)) & VISION_POSITION
+        self._update(
+            uplink_loss=float(fields.get("drop_rate_comm", 0)) / 10000.0,
+            vision=bool(healthy) if present else None,
+        )
+
+    def _on_status_text(self, status: Any) -> None:
+        text = str(status.text)
+        self.on_event(f"vehicle says [{status.type.name}] {text}")
+        if text.startswith(PREFLIGHT_FAIL):
+            failure = text[len(PREFLIGHT_FAIL) :].strip()
+            self._update(preflight_failure=failure, preflight_failure_time=time.monotonic())
 
     def _guarded(self, handler: Callable[[Any], None], data: Any) -> None:
         """On MAVSDK's thread: hand ``data`` over to the event loop, where ``handler``
@@ -251,7 +277,15 @@ class VehicleLink:
         """What the flight core hears of the vehicle at ``now``."""
         s = self.snapshot()
         attitude = s.attitude if now - s.attitude_time <= ATTITUDE_FRESH else None
-        return VehicleStatus(s.armed, s.flight_mode, s.in_air, now - s.received, attitude)
+        fresh = s.local_position_ok and now - s.position_time <= POSITION_FRESH
+        estimate = s.position if fresh else None
+        outstanding = not s.armable or now - s.preflight_failure_time <= FAILURE_OUTSTANDING
+        health = VehicleHealth(
+            s.armable, s.local_position_ok, s.preflight_failure if outstanding else None,
+            s.battery_percent / 100.0, s.vision,
+        )  # fmt: skip
+        return VehicleStatus(s.armed, s.flight_mode, s.in_air, now - s.received, attitude,
+                             estimate, health)  # fmt: skip
 
     def snapshot(self) -> TelemetrySnapshot:
         with self._lock:

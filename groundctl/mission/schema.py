@@ -78,6 +78,9 @@ class GuardLimits:
     """s the vehicle may report itself on the ground inside the mission's tracking window
     (where the reference is in the air) before the guard calls it a crash: a touch is
     not one (PX4's own land detector takes longer than that to say landed)."""
+    estimate_disagreement: float = 0.5
+    """m the vehicle's own position estimate may differ from the mocap in flight before
+    the guard holds: PX4's Hold and Land fly on that estimate."""
     retake: tuple[str, ...] = ()
     """Modes (of :data:`RETAKE_MODES`) another source may switch the vehicle to without
     ending groundctl's authority: groundctl asks for OFFBOARD again and flies on. Off by

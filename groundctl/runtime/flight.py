@@ -41,6 +41,7 @@ from groundctl.flight.core import (
     Phase,
     TickRow,
 )
+from groundctl.flight.gates import GATE_NAMES, GateSettings
 from groundctl.link.receipts import ReceiptListener
 from groundctl.link.vehicle import TELEMETRY_COLUMNS, CommandResult, TelemetrySnapshot, VehicleLink
 from groundctl.logs.metrics import flight_metrics, tracking_metrics
@@ -48,7 +49,9 @@ from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
 from groundctl.mission.schema import Mission
 from groundctl.mocap.source import MocapSource, PoseSample
 from groundctl.runtime.timing import DeadlineTimer, PoseTicks
+from labspec.frames import FrameConvention
 
+SKIPPABLE_GATES = tuple(name for name in GATE_NAMES if name != "reference")
 MAX_CATCH_UP = 5
 """Missed ticks run back to back after a stall (the controllers' observers and
 differentiators assume a fixed step); beyond this the schedule is re-phased."""
@@ -63,6 +66,11 @@ ANSWER_WAIT = 5.0
 """s a finished flight waits for commands still unanswered before it lets them go."""
 ERROR_HOLD = 0.5
 """s an exception mid-flight waits for its hold command before it goes on."""
+GATE_WAIT = 10.0
+"""s a failing gate may take to pass (EKF2 taking up the vision stream) before refusing."""
+GATE_HOLD = 1.0
+"""s every gate must pass in a row: an EKF2 starting on a new vision stream reports
+healthy, then a health failure, for a moment."""
 
 
 def tick_mode(
@@ -165,6 +173,14 @@ class FlightOptions:
     on_phase: Callable[[Phase, Outcome], None] | None = None
     """Told of every phase the flight enters, with the outcome so far (the console's
     banner: the guard's reason, who took the vehicle)."""
+    frame: FrameConvention | None = None
+    """The mocap's frame convention (the gates search for a better one); None: no mocap."""
+    forwarding: bool = False
+    """The mocap is forwarded to the vehicle as vision (the vision gate judges PX4's fusion)."""
+    skip_gates: frozenset[str] = frozenset()
+    """Gates not to refuse on (``--skip-gate NAME``), each said in events.log."""
+    gate_wait: float = GATE_WAIT
+    """s a failing gate may take to pass before the flight is refused."""
 
     def __post_init__(self) -> None:
         if self.position_source not in ("mocap", "telemetry"):
@@ -177,6 +193,13 @@ class FlightOptions:
             raise ConfigError("ticking on new poses needs mocap as the pose source")
         if not (math.isfinite(self.disarm_timeout) and self.disarm_timeout > 0):
             raise ConfigError(f"disarm_timeout must be > 0 s, got {self.disarm_timeout!r}")
+        unknown = sorted(self.skip_gates - set(SKIPPABLE_GATES))
+        if unknown:
+            raise ConfigError(
+                f"no gate {', '.join(unknown)}; the gates: {', '.join(SKIPPABLE_GATES)}"
+            )
+        if not (math.isfinite(self.gate_wait) and 0.0 <= self.gate_wait <= 600.0):
+            raise ConfigError(f"gate wait must be 0..600 s, got {self.gate_wait!r}")
 
 
 async def fly(
@@ -251,7 +274,10 @@ class LiveFlight:
             step_bounds=bounds, disarm_timeout=self.opts.disarm_timeout,
             disturbances=tuple(self.mission.disturbances) if self.opts.apply_disturbances else (),
             rate_window=self.mission.guard.telemetry_rate_window if telemetry else None,
-            excitation=self.opts.excitation,
+            excitation=self.opts.excitation, gates=GateSettings(
+                self.opts.frame, not telemetry, self.opts.forwarding, self.opts.skip_gates,
+                self.opts.gate_wait, GATE_HOLD,
+            ),
         )  # fmt: skip
 
     # -- the flight ----------------------------------------------------------------------
@@ -269,7 +295,12 @@ class LiveFlight:
                 for watcher in watchers:
                     watcher.cancel()
             if self.core.outcome.kind == "refused":
-                raise FlightRefusedError(self.core.outcome.reason)
+                lines = self.core.outcome.reason.splitlines()
+                raise FlightRefusedError(
+                    "refused before arming, nothing armed:\n  " + "\n  ".join(lines)
+                    if len(lines) > 1 or lines[0].startswith("gate ")
+                    else lines[0]
+                )
             return await self._finish()
         except BaseException as err:
             if not isinstance(err, FlightRefusedError):
@@ -364,7 +395,10 @@ class LiveFlight:
 
     def tick(self, now: float, sample: PoseSample | None, deadline: float | None = None) -> None:
         """The one tick: the core decides, the setpoint goes out, then the rest."""
-        acts = self.core.tick(now, sample, self.stats.rate_hz, self.link.status(now), deadline)
+        mocap = self.witness.latest() if self.witness is not None else None
+        acts = self.core.tick(
+            now, sample, self.stats.rate_hz, self.link.status(now), deadline, mocap
+        )
         handoff = self.carry_out(acts)
         self.core.settle()
         self.stats = self.source.stats()

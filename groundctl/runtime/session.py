@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import math
 import os
 import random
@@ -28,11 +29,13 @@ from groundctl.mission.vehicle_model import VehicleModel, load_vehicle_model
 from groundctl.mocap.open import open_source
 from groundctl.mocap.source import MocapSource
 from groundctl.runtime.flight import (
+    GATE_WAIT,
     FlightControls,
     FlightOptions,
     FlightResult,
     fly,
 )
+from labspec.frames import FrameConvention
 
 
 def free_udp_ports(count: int) -> list[int]:
@@ -121,34 +124,6 @@ async def connect(url: str, timeout: float) -> AsyncIterator[Any]:
         yield system
 
 
-READY_HOLD = 1.0
-"""s PX4's armable + local position health must hold before READY: an EKF2 starting on a
-new vision stream reports both, then a health failure, for a moment."""
-
-
-async def _ready(link: VehicleLink, timeout: float, need_position: bool) -> None:
-    """Wait for PX4's armable + local position health, held for READY_HOLD s (QGC's READY)."""
-    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-
-    async def wait() -> None:
-        since = None
-        async for health in TelemetryAsync(link.system).subscribe_health():
-            if health.is_armable and (health.is_local_position_ok or not need_position):
-                since = time.monotonic() if since is None else since
-                if time.monotonic() - since >= READY_HOLD:
-                    return
-            else:
-                since = None
-
-    try:
-        await asyncio.wait_for(wait(), timeout)
-    except TimeoutError:
-        raise ConnectionError(
-            f"the vehicle did not report armable with a local position within {timeout:g} s: "
-            "check its estimator (is mocap being forwarded and fused? EKF2_EV_CTRL)"
-        ) from None
-
-
 LAB_ORIGIN = (47.397742, 8.545594, 0.0)
 """Where a mocap lab's local frame is on the globe, for a vehicle on vision alone (PX4's
 default home). Altitude 0: EKF2 moves its local z by any change of the origin's altitude
@@ -175,6 +150,12 @@ class VehicleSession:
     forwarder: VisionForwarder | None
     witness: MocapSource | None = None
     """Mocap beside a telemetry pose source: logged and scored, not flown on."""
+    frame: FrameConvention | None = None
+    """How the mocap's poses were read; None: no mocap."""
+
+    def flight_options(self, options: FlightOptions) -> FlightOptions:
+        """``options`` with what the gates need to know of this session."""
+        return dataclasses.replace(options, frame=self.frame, forwarding=self.forwarder is not None)
 
 
 @contextlib.asynccontextmanager
@@ -184,16 +165,19 @@ async def vehicle_session(
     position_source: str,
     say: Callable[[str], None],
     timeout: float = 60.0,
+    frame: FrameConvention | None = None,
 ) -> AsyncIterator[VehicleSession]:
     """Open mocap (if ``mocap_url``), connect, subscribe telemetry and forward mocap to
     the vehicle (50 Hz); the pose source is mocap or, with ``position_source``
     "telemetry", the vehicle's own estimate (fused from the forwarded mocap in a lab, from
-    its GPS without mocap). Everything is stopped again on the way out."""
+    its GPS without mocap); ``frame``: how the mocap's poses become NED (default: Motive's
+    Y up). Everything is stopped again on the way out."""
     if position_source == "mocap" and mocap_url is None:
         raise ConnectionError("mocap is the pose source, but no mocap URL was given")
     mocap: MocapSource | None = None
     if mocap_url is not None:
-        mocap = open_source(mocap_url, "vehicle")
+        frame = frame or FrameConvention()
+        mocap = open_source(mocap_url, "vehicle", frame)
         await mocap.start(timeout=timeout)
     try:
         async with connect(connect_url, timeout) as system:
@@ -220,7 +204,8 @@ async def vehicle_session(
                     assert mocap is not None
                     source = mocap
                 witness = mocap if source is not mocap else None
-                yield VehicleSession(system, link, source, forwarder, witness)
+                yield VehicleSession(system, link, source, forwarder, witness,
+                                     frame if mocap is not None else None)  # fmt: skip
             finally:
                 if forwarder is not None:
                     await forwarder.stop()
@@ -241,18 +226,19 @@ async def run_flight(
     progress: Any = None,
     controls: FlightControls | None = None,
     events: TextIO | None = None,
+    frame: FrameConvention | None = None,
 ) -> FlightResult:
-    """One flight: a :func:`vehicle_session`, READY, :func:`fly`."""
+    """One flight: a :func:`vehicle_session` and :func:`fly` (whose gates wait for the
+    vehicle to be ready)."""
     say = (
         (lambda text: print(f"  {text}", file=events, flush=True)) if events else (lambda _t: None)
     )
     async with vehicle_session(
-        connect_url, mocap_url, options.position_source, say, timeout
+        connect_url, mocap_url, options.position_source, say, timeout, frame
     ) as session:
-        await _ready(session.link, timeout, need_position=True)
         return await fly(
-            mission, session.link, session.source, model, log_root, options, controls,
-            progress, session.witness,
+            mission, session.link, session.source, model, log_root,
+            session.flight_options(options), controls, progress, session.witness,
         )  # fmt: skip
 
 
@@ -311,6 +297,10 @@ class FlightSetup:
     force: bool = False
     tick: str = "auto"
     """How the control loop is driven (:attr:`FlightOptions.tick`)."""
+    frame: FrameConvention | None = None
+    """How the mocap's poses become NED (``--mocap-frame``, ``--mocap-yaw``)."""
+    skip_gates: frozenset[str] = frozenset()
+    gate_wait: float = GATE_WAIT
 
 
 def known_vehicle(mission: Mission, setup: FlightSetup) -> tuple[KnownModel, VehicleModel | None]:
@@ -359,11 +349,13 @@ def fly_command(
             options = FlightOptions(
                 name, setup.position_source, apply_disturbances=setup.sim,
                 excitation=excitation, attitude_loop=loop_model, force=setup.force,
-                tick=setup.tick, receipts_port=receipts,
+                tick=setup.tick, receipts_port=receipts, skip_gates=setup.skip_gates,
+                gate_wait=setup.gate_wait,
             )  # fmt: skip
             return await run_flight(
                 mission, model, link_url, pose_url, setup.log_root, options,
                 progress=ProgressLine(name, out), controls=controls, events=out,
+                frame=setup.frame,
             )  # fmt: skip
         finally:
             loop.remove_signal_handler(signal.SIGINT)

@@ -40,6 +40,8 @@ class Health:
     local_position_valid: bool
     tilt_deg: float
     landed: bool
+    failure: str | None = None
+    """An outstanding pre-arm check failure, as PX4 words it after ``Preflight Fail:``."""
 
 
 class Commander:
@@ -138,6 +140,9 @@ class Commander:
                 reasons.append("no offboard signal")
             if self.mode == modes.LAND:
                 reasons.append("in Land mode")
+            if health.failure is not None:
+                self.say(CRITICAL, f"Preflight Fail: {health.failure}")
+                return DENIED
             if reasons:
                 self.say(CRITICAL, "Arming denied: " + ", ".join(reasons))
                 return DENIED

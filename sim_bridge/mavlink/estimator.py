@@ -42,9 +42,17 @@ class Estimate:
 
 class PositionEstimator:
     def __init__(
-        self, seed: int, bias_sigma: float = 0.01, bias_time: float = 20.0, noise: float = 0.002
+        self,
+        seed: int,
+        bias_sigma: float = 0.01,
+        bias_time: float = 20.0,
+        noise: float = 0.002,
+        offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
+        """``offset``: m added to every estimate, a local origin that is not the mocap's
+        (an EKF2 reset or a moved global origin, ``sim-bridge --estimate-offset``)."""
         self.rng = np.random.default_rng(seed)
+        self.offset = np.asarray(offset, dtype=np.float64)
         self.bias = np.zeros(3)
         self.bias_sigma = bias_sigma
         self.bias_time = bias_time
@@ -82,6 +90,6 @@ class PositionEstimator:
                 fused[2] = position[2] + self.bias[2]
             if not ev_ctrl & 0b01:
                 fused[:2] = position[:2] + self.bias[:2]
-            return Estimate(fused, velocity_estimate, True, "vision")
-        own = position + self.bias + self.noise * self.rng.standard_normal(3)
+            return Estimate(fused + self.offset, velocity_estimate, True, "vision")
+        own = position + self.bias + self.noise * self.rng.standard_normal(3) + self.offset
         return Estimate(own, velocity_estimate, True, "own")

@@ -199,7 +199,7 @@ class TelemetryStreams:
         if not self.estimate.valid:
             health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
         checks = self._health()
-        prearm_ok = checks.local_position_valid and checks.tilt_deg <= 30.0
+        prearm_ok = checks.local_position_valid and checks.tilt_deg <= 30.0 and not checks.failure
         if not prearm_ok:
             health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
         present = SENSORS

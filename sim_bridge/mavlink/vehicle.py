@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from groundctl.control.types import ConfigError
 from labspec.px4_params import DISTURBANCE_PARAMS, PARAM_BY_NAME, ParamTable
 from labspec.ranges import OutOfRangeError, check, unit_quaternion
-from sim_bridge.autopilot import TICK, Autopilot
+from sim_bridge.autopilot import TICK, Autopilot, SetupFaults
 from sim_bridge.mavlink.commander import WARNING, Commander, Health
 from sim_bridge.mavlink.commands import CommandHandling
 from sim_bridge.mavlink.estimator import Estimate, PositionEstimator, VisionSample
@@ -65,6 +65,8 @@ class VehicleOptions:
     seed: int = 0
     receipts: tuple[str, int] | None = None
     """Where to send setpoint receipts (:mod:`labspec.receipts`), or None."""
+    faults: SetupFaults = field(default_factory=SetupFaults)
+    """The lab's set-up gone wrong on purpose (``--estimate-offset``, ``--preflight-fail``)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and 0.05 <= self.speed <= 100.0):
@@ -85,7 +87,7 @@ class PX4Vehicle(CommandHandling, ParameterService, TelemetryStreams):
         Simulation(options.simulation, record=False).advance(SLICE)
         self.sim = Simulation(options.simulation, record=False)
         self.vehicle = options.simulation.vehicle
-        self.autopilot = Autopilot(self.sim, self.params, options.seed)
+        self.autopilot = Autopilot(self.sim, self.params, options.seed, options.faults)
         self.links = [Link(options.api_url, ONBOARD_RATES, "api")]
         if options.gcs_url:
             self.links.append(Link(options.gcs_url, NORMAL_RATES, "gcs"))

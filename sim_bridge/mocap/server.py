@@ -41,6 +41,9 @@ class MocapOptions:
     rate_hz: float = MocapModel.rate_hz
     up_axis: str = "y"
     """``y`` (Motive's default) or ``z`` (Z-up, X forward: ``z-up-flu``)."""
+    yaw_offset_deg: float = 0.0
+    """deg about down from north to the mocap world's forward axis (a lab's floor frame
+    not set up along north; groundctl's ``--mocap-yaw`` undoes it)."""
     position_noise: float = MocapModel.position_noise
     """m, standard deviation per axis."""
     attitude_noise_deg: float = MocapModel.attitude_noise_deg
@@ -75,8 +78,11 @@ class MocapOptions:
         lo, hi = self.occlusion_duration
         if not 0.0 < lo <= hi:
             raise ConfigError(f"mocap occlusion duration must be 0 < min <= max, got {(lo, hi)}")
+        if not math.isfinite(self.yaw_offset_deg):
+            raise ConfigError(f"mocap yaw offset must be finite, got {self.yaw_offset_deg!r}")
         name = "motive-y-up" if self.up_axis == "y" else "z-up-flu"
-        object.__setattr__(self, "_convention", FrameConvention(name))
+        yaw = math.radians(self.yaw_offset_deg)
+        object.__setattr__(self, "_convention", FrameConvention(name, yaw))
 
     @property
     def convention(self) -> FrameConvention:

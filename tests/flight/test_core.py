@@ -149,7 +149,7 @@ def test_a_flight_goes_through_every_phase_each_with_its_cause() -> None:
     ("position", "valid", "extra", "said"),
     [
         ((0.0, 0.0, -1.0), False, "", "no valid pose"),
-        ((6.0, 0.0, 0.0), True, "", "before arming: geofence"),
+        ((6.0, 0.0, 0.0), True, "", "gate geofence: FAIL"),
         ((4.8, 0.0, 0.0), True, "geofence_max = [5.0, 5.0, 0.5]\n", "leaves the guard's limits"),
     ],
 )
