@@ -415,10 +415,103 @@ def _check(args: argparse.Namespace) -> int:
             ok = False
             continue
         print(f"  {report.describe()}")
-        if not report.ok:
-            ok = False
-            print(f"    {stability.advice(name, config, plant)}")
+        ok = ok and report.ok
+    if not ok:
+        print(f"gains that meet the margins, ready to fly: groundctl tune {args.mission} "
+              f"--model {args.model} --write tuned.toml")  # fmt: skip
     return 0 if ok else 1
+
+
+def _margins(report: Any) -> str:
+    """``56°/7.2 dB; 34°/11.9 dB`` (horizontal; vertical), or what is wrong."""
+    if report is None:
+        return "cannot run"
+    parts = []
+    for axis in report.axes:
+        if not (axis.judged and axis.stable):
+            parts.append("UNSTABLE" if axis.judged else "cannot judge")
+        else:
+            gm = "∞" if math.isinf(axis.gain_margin_db) else f"{axis.gain_margin_db:.1f} dB"
+            parts.append(f"{axis.phase_margin_deg:.0f}°/{gm}")
+    return "; ".join(parts)
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from groundctl.control import stability
+    from groundctl.control.filters import VelocityFilter
+    from groundctl.control.tune import scale_text, tune
+    from groundctl.mission.schema import MissionError, load_mission
+    from groundctl.mission.vehicle_model import load_vehicle_model
+    from groundctl.mission.writer import with_gains
+    from groundctl.runtime.flight import loop_rate, tick_mode
+
+    try:
+        mission = load_mission(args.mission)
+        vehicle = load_vehicle_model(args.model)
+    except MissionError as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 2
+    if vehicle.attitude_loop is None:
+        print(f"groundctl: {args.model} has no [attitude_loop]: run groundctl identify",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    telemetry = args.position_source == "telemetry"
+    path = dataclasses.replace(
+        stability.TELEMETRY_PATH if telemetry else stability.MeasurementPath(),
+        pose_rate_hz=args.pose_rate,
+    )
+    start = (0.0, 0.0, 0.0)
+    trajectory, window = mission.trajectory(start), mission.tracking_window()
+    print(f"{mission.name} on {vehicle.source}: {vehicle.attitude_loop.describe()}")
+    print(f"margins needed {stability.MIN_PHASE_MARGIN_DEG:g}° / "
+          f"{stability.MIN_GAIN_MARGIN_DB:g} dB (horizontal; vertical); tracking predicted "
+          f"over t = {window[0]:.1f}..{window[1]:.1f} s through the same loop model")  # fmt: skip
+    rows, gains = [], {}
+    for name in args.controllers or [mission.controller]:
+        spec = CONTROLLERS[name]
+        if spec.onboard:
+            print(f"  {name}: the vehicle's own controller, nothing of groundctl's to tune")
+            continue
+        mode, _ = tick_mode("auto", args.position_source, False, spec.rate_hz, args.pose_rate)
+        rate = loop_rate(mode, args.pose_rate, mission, spec.rate_hz)
+        plant = stability.Plant(vehicle.known_model(), vehicle.attitude_loop, rate, path,
+                                VelocityFilter)  # fmt: skip
+        say = (
+            (lambda text: print(f"  {text}", file=sys.stderr, flush=True)) if args.verbose else None
+        )
+        tuned = tune(name, mission.config_for(name), plant, trajectory, window, say)
+        before = tuned.before_prediction.rmse if tuned.before_prediction else math.nan
+        if tuned.best is None:
+            rows.append((name, _margins(tuned.before), "none of its family meets them", "",
+                         f"{before:.4f} → —"))  # fmt: skip
+            continue
+        best = tuned.best
+        gains[name] = best.overrides | {
+            "why": f"groundctl tune on {Path(args.model).name}: {scale_text(best.scale)} of "
+            f"the mission's gains keeps {_margins(best.report)}, predicted RMSE "
+            f"{best.prediction.rmse:.4f} m"
+        }
+        predicted = f"{before:.4f} → {best.prediction.rmse:.4f}"
+        rows.append((name, _margins(tuned.before), _margins(best.report),
+                     scale_text(best.scale), predicted))  # fmt: skip
+    heads = ("controller", "margins before", "margins after", "scales of the mission's gains",
+             "predicted RMSE m")  # fmt: skip
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(heads)] if rows else []
+    for line in [heads, *rows]:
+        print("  " + "  ".join(cell.ljust(w) for cell, w in zip(line, widths, strict=True)))
+    if args.write and gains:
+        out = Path(args.write)
+        header = (f"{mission.name}, tuned by groundctl tune on {args.model}: every gain set "
+                  f"below keeps {stability.MIN_PHASE_MARGIN_DEG:g}° / "
+                  f"{stability.MIN_GAIN_MARGIN_DB:g} dB on its attitude loop.\n"
+                  f"From {args.mission}; fly it with: groundctl fly {out}")  # fmt: skip
+        out.write_text(with_gains(Path(mission.source), gains, out, Path(args.model), header),
+                       encoding="utf-8")  # fmt: skip
+        load_mission(out)  # what was written reads back
+        print(f"wrote {out}: groundctl fly {out}")
+    return 0 if len(gains) == len(rows) else 1
 
 
 def _lab_params(args: argparse.Namespace) -> int:
@@ -742,6 +835,26 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated names (default: {everyone})",
     )  # fmt: skip
     check.set_defaults(run=_check)
+
+    tune = commands.add_parser(
+        "tune",
+        help="the gains of each controller's family that keep the margins with the best "
+        "predicted tracking on the mission; --write a mission ready to fly",
+    )
+    tune.add_argument("mission", help="the mission to tune for")
+    tune.add_argument("--model", required=True, metavar="FILE", help="vehicle file (identify)")
+    tune.add_argument(
+        "--controllers", type=_controller_list, default=None,
+        help="comma-separated names (default: the mission's controller)",
+    )  # fmt: skip
+    tune.add_argument("--position-source", choices=("mocap", "telemetry"), default="mocap")
+    tune.add_argument(
+        "--pose-rate", type=float, default=120.0, metavar="HZ",
+        help="the pose stream's rate the flight will tick on (default 120)",
+    )  # fmt: skip
+    tune.add_argument("--write", metavar="OUT.toml", help="write the tuned mission here")
+    tune.add_argument("--verbose", action="store_true", help="say every gain set measured")
+    tune.set_defaults(run=_tune)
 
     console = commands.add_parser(
         "console", help="the operator console (Textual); --sim flies sim-bridge in loopback"

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -163,3 +164,24 @@ def test_a_bad_value_for_sim_bridge_is_a_usage_error(argv, option, says, capsys)
         build_parser().parse_args(argv)
     err = capsys.readouterr().err
     assert exit_.value.code == 2 and f"argument {option}" in err and says in err
+
+
+def test_tune_prints_its_table_and_writes_a_mission_ready_to_fly(tmp_path, capsys):
+    from groundctl.mission.schema import load_mission
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "tuned.toml"
+    code = main(["tune", str(root / "missions" / "circle.toml"), "--model",
+                 str(root / "missions" / "vehicles" / "px4-sih.toml"), "--controllers",
+                 "px4-pid", "--write", str(out)])  # fmt: skip
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    (row,) = [line for line in printed.splitlines() if line.strip().startswith("px4-pid")]
+    before, after = row.split("→")
+    assert float(after.split()[0]) <= float(before.split()[-1])
+    assert f"wrote {out}: groundctl fly {out}" in printed
+    tuned = load_mission(out)
+    assert tuned.config_for("px4-pid") != load_mission(root / "missions/circle.toml").config_for(
+        "px4-pid"
+    )
+    assert "groundctl tune" in out.read_text()

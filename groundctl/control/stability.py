@@ -30,12 +30,7 @@ import numpy.typing as npt
 
 from groundctl.control.attitude_loop import AttitudeLoopModel
 from groundctl.control.outer import OuterLoopController
-from groundctl.control.registry import (
-    controller_spec,
-    make_controller,
-    scaled_overrides,
-    with_overrides,
-)
+from groundctl.control.registry import make_controller
 from groundctl.control.rotations import quat_from_euler
 from groundctl.control.types import ConfigError, KnownModel, Reference, Vec, VehicleState
 
@@ -374,93 +369,3 @@ def check(name: str, config: Any, plant: Plant, axes: Sequence[str] = AXES) -> S
             result = measure(axis, LONG_RECORD_S)
         measured.append(result)
     return StabilityReport(name, plant.loop, tuple(measured))
-
-
-FEEDBACK_SCALES = (1.0, 0.85, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)
-OBSERVER_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25)
-
-
-def _meeting(name: str, config: Any, plant: Plant) -> StabilityReport | None:
-    """:func:`check`'s report if ``config`` is valid and meets the margins on every axis;
-    ``None`` at the first axis that misses (a search need not measure the rest). The
-    vertical axis goes first: its fast crossover is judged on the short record, where the
-    horizontal's slow one often needs the long record too, five times the work. A
-    config :func:`check` cannot fly (e.g. past its Euler bound at this rate) raises
-    :class:`ConfigError`."""
-    measured: dict[str, AxisMargins] = {}
-    for axis in sorted(AXES, key=lambda a: a != "vertical"):
-        report = check(name, config, plant, [axis])
-        if not report.ok:
-            return None
-        measured[axis] = report.axes[0]
-    return StabilityReport(name, plant.loop, tuple(measured[a] for a in AXES))
-
-
-def _fastest(
-    name: str, config: Any, plant: Plant, base: dict[str, Any]
-) -> tuple[dict[str, Any], StabilityReport] | None:
-    """:func:`suggest`'s search with ``base`` overriding ``config``: the first scale of
-    :data:`FEEDBACK_SCALES` that meets, by bisection, then its observer raised."""
-
-    def meeting(s: float, o: float) -> tuple[dict[str, Any], StabilityReport] | None:
-        overrides = base | scaled_overrides(name, s, o, config)
-        try:
-            report = _meeting(name, with_overrides(config, overrides, name), plant)
-        except ConfigError:  # gains that are not valid, or cannot run at this rate
-            return None
-        return None if report is None else (overrides, report)
-
-    def observer_floor(s: float) -> float:
-        return s if controller_spec(name).observer else 1.0
-
-    low, high = 0, len(FEEDBACK_SCALES)  # the first scale that meets: index in [low, high]
-    found = None
-    while low < high:
-        middle = (low + high) // 2
-        s = FEEDBACK_SCALES[middle]
-        result = meeting(s, observer_floor(s))
-        if result is None:
-            low = middle + 1
-        else:
-            high, found = middle, result
-    if found is None:
-        return None
-    s = FEEDBACK_SCALES[high]
-    for o in sorted(o for o in OBSERVER_SCALES if o > observer_floor(s))[::-1]:
-        raised = meeting(s, o)
-        if raised is not None:
-            return raised
-    return found
-
-
-def suggest(name: str, config: Any, plant: Plant) -> tuple[dict[str, Any], StabilityReport] | None:
-    """The fastest gain set of the bench's bandwidth family (feedback × s, observer × o,
-    from ``config``) that meets the margins: the largest common scale that does, then
-    the observer raised back as far as it still does. If none does with the commanded
-    observer input, the same search with the realised one (whose observer leaves the
-    velocity loop). ``None`` if nothing does.
-
-    The common scale is found by bisection of :data:`FEEDBACK_SCALES`, as lower
-    bandwidths against the loop's fixed lags keep more margin: at most 4 gain sets per
-    observer input, then at most 4 observers, where trying every pair took 26 and, run
-    before arming on a loaded machine, minutes. Each is checked in full: what is
-    returned meets the margins."""
-    bases: list[dict[str, Any]] = [{}]
-    if getattr(config, "observer_input", None) == "commanded":
-        bases.append({"observer_input": "realised"})
-    for base in bases:
-        found = _fastest(name, config, plant, base)
-        if found is not None:
-            return found
-    return None
-
-
-def advice(name: str, config: Any, plant: Plant) -> str:
-    """What to fly instead when ``config`` misses the margins: :func:`suggest`'s gain set
-    with its margins, as a mission's gains table reads, or that none of the family does."""
-    found = suggest(name, config, plant)
-    if found is None:
-        return "no gain set of its bandwidth family meets the margins"
-    overrides, better = found
-    return (f"these gains meet them ({better.describe()}): [gains.{name}] "
-            f"{describe_gains(overrides)}")  # fmt: skip

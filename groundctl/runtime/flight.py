@@ -102,6 +102,12 @@ def tick_mode(
     return "mocap", f"a new pose at {pose_rate:.0f} Hz"
 
 
+def loop_rate(mode: str, pose_rate: float, mission: Mission, controller_rate: float) -> float:
+    """Hz the controller steps at: the pose rate on mocap ticks, else the mission's (or
+    the controller's own) fixed rate."""
+    return pose_rate if mode == "mocap" else (mission.rate_hz or controller_rate)
+
+
 class FlightRefusedError(RuntimeError):
     """The flight was refused before it started (the message says why and what would do)."""
 
@@ -162,6 +168,9 @@ class FlightOptions:
     before arming (:mod:`groundctl.control.stability`)."""
     force: bool = False
     """Fly even if the stability check predicts too little margin."""
+    mission_file: str | None = None
+    model_file: str | None = None
+    """The files the check's refusal names in the ``groundctl tune`` command it gives."""
     tick: str = "auto"
     """``mocap``: one controller step per new pose, the moment it is decoded, every
     observer stepping by the measured interval; ``fixed``: the mission's rate on precise
@@ -245,9 +254,7 @@ class LiveFlight:
         self.stats = source.stats()
         self.mode, self.why = tick_mode(opts.tick, opts.position_source, self.spec.onboard,
                                         self.spec.rate_hz, self.stats.rate_hz)  # fmt: skip
-        self.rate = self.stats.rate_hz if self.mode == "mocap" else (
-            mission.rate_hz or self.spec.rate_hz
-        )  # fmt: skip
+        self.rate = loop_rate(self.mode, self.stats.rate_hz, mission, self.spec.rate_hz)
         self.controller = make_controller(self.name, model, 1.0 / self.rate, self.config)
         self.core = FlightCore(self._plan(), self.controller, time.perf_counter)
         self.log = FlightLog(log_root, f"{mission.name}-{self.name}")
@@ -668,12 +675,14 @@ def _check_margins(
          f"{'differentiated' if path.differentiated else 'from the vehicle'})")  # fmt: skip
     if report.ok:
         return
-    advice = stability.advice(name, config, plant)
     if opts.force:
-        tell(f"flying anyway (--force); {advice}")
+        tell("flying anyway (--force)")
         return
+    tune = f"groundctl tune {opts.mission_file or 'MISSION'} --model {opts.model_file or 'FILE'}"
     raise FlightRefusedError(
-        f"{report.describe()}. Refused before arming; {advice}. --force flies anyway."
+        f"Refused before arming: {name} misses the margins (the check above); --force flies "
+        f"anyway.\n  Gains that meet them, ready to fly: {tune} --controllers {name} "
+        "--write tuned.toml"
     )
 
 

@@ -350,7 +350,8 @@ def fly_command(
                 name, setup.position_source, apply_disturbances=setup.sim,
                 excitation=excitation, attitude_loop=loop_model, force=setup.force,
                 tick=setup.tick, receipts_port=receipts, skip_gates=setup.skip_gates,
-                gate_wait=setup.gate_wait,
+                gate_wait=setup.gate_wait, mission_file=mission.source,
+                model_file=vehicle_file.source if vehicle_file is not None else None,
             )  # fmt: skip
             return await run_flight(
                 mission, model, link_url, pose_url, setup.log_root, options,

@@ -6,7 +6,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundctl.control import stability
 from groundctl.control.attitude_loop import AttitudeLoopModel
 from groundctl.control.filters import VelocityFilter
 from groundctl.control.registry import make_config, make_controller
@@ -17,7 +16,6 @@ from groundctl.control.stability import (
     check,
     loop_response,
     margins,
-    suggest,
 )
 from groundctl.control.types import KnownModel
 
@@ -212,26 +210,3 @@ def test_the_vertical_probe_measures_the_observer_in_the_loop():
     np.testing.assert_allclose(np.abs(measured.response[band]), np.abs(expected[band]), rtol=0.02)
     phase_error = np.degrees(np.angle(measured.response[band] / expected[band]))
     assert np.max(np.abs(phase_error)) < 1.5
-
-
-def test_the_suggestion_for_the_commanded_input_is_the_realised_one(monkeypatch):
-    """No bandwidth of the paper's literal observer input keeps the margins on a
-    PX4-like loop; the suggestion changes the input and meets them, after a bisection of
-    the feedback scales for each input (at most 4 gain sets each, where trying every
-    scale and observer took 26) and no more than 4 observer bandwidths."""
-    loop = AttitudeLoopModel(order=1, delay=0.03, time_constant=0.25, thrust_time_constant=0.05)
-    plant = Plant(MODEL, loop, 100.0, MeasurementPath(), lambda: VelocityFilter(20.0))
-    config = make_config("cfo-mcpcc", {"observer_input": "commanded"})
-    assert not check("cfo-mcpcc", config, plant).ok
-    checked = []
-
-    def counted(name, candidate, plant):
-        checked.append(candidate.observer_input)
-        return meeting(name, candidate, plant)
-
-    meeting = stability._meeting
-    monkeypatch.setattr(stability, "_meeting", counted)
-    overrides, report = suggest("cfo-mcpcc", config, plant)
-    assert overrides["observer_input"] == "realised" and report.ok
-    assert [len(report.axes), report.controller] == [2, "cfo-mcpcc"]
-    assert checked.count("commanded") <= 4 and checked.count("realised") <= 4 + 4

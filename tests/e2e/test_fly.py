@@ -210,7 +210,8 @@ def test_the_paper_literal_observer_input_is_refused_on_the_px4_loop(tmp_path: P
     )
     assert code == 2, f"{out}\n{err[-3000:]}"
     assert "Refused before arming" in err and "UNSTABLE" in err
-    assert "these gains meet them" in err and "--force" in err
+    assert "--force" in err and f"groundctl tune {literal}" in err
+    assert len([line for line in err.splitlines() if "margins" in line]) <= 3
     assert "arm:" not in err
 
 

@@ -91,20 +91,33 @@ def fly_against(
     return code, out, err, watch
 
 
-@pytest.mark.parametrize(
-    ("bridge_args", "gate", "said"),
-    [
-        (("--mocap-up", "z", "--start", "1.5,1,0"), "frame", r"streams z-up-flu axes.*fix: --mocap-frame z-up-flu"),
-        (("--mocap-yaw", "90"), "frame", r"heading is -90° off.*fix: --mocap-frame motive-y-up "
-         r"--mocap-yaw 90"),  # fmt: skip
-        (("--estimate-offset", "3,0,0"), "estimate", r"N, E, D = \+3\.0\d, [+-]0\.0\d, "
-         r"[+-]0\.0\d m \(3\.0\d\d m, limit 0\.05\)"),  # fmt: skip
-        (("--preflight-fail", "horizontal position unstable"), "px4",
-         r"PX4 says 'Preflight Fail: horizontal position unstable'"),  # fmt: skip
-        (("--start", "6,0,0"), "geofence", r"pose N, E, D = \+6\.00, .* outside"),
-    ],
-    ids=["up-axis", "yaw-90", "estimate-3m", "preflight-fail", "outside-geofence"],
-)
+GONE_WRONG = {
+    "up-axis": (
+        ("--mocap-up", "z", "--start", "1.5,1,0"),
+        "frame",
+        r"streams z-up-flu axes.*fix: --mocap-frame z-up-flu",
+    ),
+    "yaw-90": (
+        ("--mocap-yaw", "90"),
+        "frame",
+        r"heading is -90° off.*fix: --mocap-frame motive-y-up --mocap-yaw 90",
+    ),
+    "estimate-3m": (
+        ("--estimate-offset", "3,0,0"),
+        "estimate",
+        r"N, E, D = \+3\.0\d, [+-]0\.0\d, [+-]0\.0\d m \(3\.0\d\d m, limit 0\.05\)",
+    ),
+    "preflight-fail": (
+        ("--preflight-fail", "horizontal position unstable"),
+        "px4",
+        r"PX4 says 'Preflight Fail: horizontal position unstable'",
+    ),
+    "outside-geofence": (("--start", "6,0,0"), "geofence", r"pose N, E, D = \+6\.00, .* outside"),
+}
+"""sim-bridge's options that make the mistake, the gate that must catch it, what it says."""
+
+
+@pytest.mark.parametrize(("bridge_args", "gate", "said"), GONE_WRONG.values(), ids=GONE_WRONG)
 def test_a_set_up_gone_wrong_is_refused_before_arming_with_its_fix(
     start_bridge: Any, tmp_path: Path, bridge_args: tuple[str, ...], gate: str, said: str
 ) -> None:

@@ -105,7 +105,7 @@ def test_the_paper_literal_observer_input_is_refused_before_arming(lab, tmp_path
     refused = fly(lab, tmp_path, "cfo-mcpcc", "refused", mission=mission)
     assert refused.returncode == 2
     assert "Refused before arming" in refused.output and "UNSTABLE" in refused.output
-    assert "these gains meet them" in refused.output
+    assert "groundctl tune" in refused.output
     assert "arm:" not in refused.output  # no arming command was sent
     RESULTS.remove(refused)
 

@@ -1,0 +1,241 @@
+"""``groundctl tune``: of a controller's bandwidth family (feedback × s, observer × o,
+:func:`~groundctl.control.registry.scaled_overrides` from the mission's gains), the set
+that meets the margins (30° / 6 dB, :func:`~groundctl.control.stability.check`) with the
+best predicted tracking on the mission's trajectory
+(:func:`~groundctl.control.prediction.predict`, the same loop model).
+
+For each observer scale the largest feedback scale that meets the margins is found by
+bisection (lower bandwidths against the loop's fixed lags keep more margin); the
+frontier's sets are then flown through the prediction and the most accurate kept. Where
+no set meets with the commanded observer input, the realised one is tried (its observer
+leaves the velocity loop).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+from groundctl.control.prediction import Prediction, Trajectory, predict
+from groundctl.control.registry import controller_spec, scaled_overrides, with_overrides
+from groundctl.control.stability import AXES, Plant, StabilityReport, check
+from groundctl.control.types import ConfigError
+
+FEEDBACK_SCALES = (2.0, 1.5, 1.25, 1.0, 0.85, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)
+"""Feedback bandwidth × s tried, fastest first."""
+OBSERVER_SCALES = (1.5, 1.0, 0.7, 0.5, 0.35, 0.25)
+"""Observer bandwidth × o tried."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    scale: tuple[float, float, float, float]
+    """Feedback and observer scales: horizontal, then vertical."""
+    overrides: dict[str, Any]
+    report: StabilityReport
+    prediction: Prediction
+
+
+@dataclass(frozen=True)
+class Tuned:
+    controller: str
+    before: StabilityReport | None
+    """The mission's own gains' margins (None: they cannot run at this rate)."""
+    before_prediction: Prediction | None
+    best: Candidate | None
+    """None: no set of the family meets the margins."""
+    frontier: tuple[Candidate, ...]
+    checks: int
+    """Gain sets whose margins were measured."""
+
+
+def meets(
+    name: str, config: Any, plant: Plant, axes: tuple[str, ...] = AXES
+) -> StabilityReport | None:
+    """:func:`check`'s report if ``config`` is valid and meets the margins on ``axes``;
+    None at the first axis that misses (the vertical first: its fast crossover is judged
+    on the short record, the horizontal's slow one often needs the long record too)."""
+    measured = {}
+    for axis in sorted(axes, key=lambda a: a != "vertical"):
+        try:
+            report = check(name, config, plant, [axis])
+        except ConfigError:  # not valid, or cannot run at this rate
+            return None
+        if not report.ok:
+            return None
+        measured[axis] = report.axes[0]
+    return StabilityReport(name, plant.loop, tuple(measured[a] for a in AXES if a in measured))
+
+
+Scale = tuple[float, float, float, float]
+"""(horizontal feedback, horizontal observer, vertical feedback, vertical observer)."""
+
+
+def axis_overrides(name: str, scale: Scale, config: Any) -> dict[str, Any] | None:
+    """The family's overrides with the horizontal axes (north, east) and the vertical
+    scaled apart; None where the family's gains are not per axis and the scales differ."""
+    s_h, o_h, s_v, o_v = scale
+    horizontal = scaled_overrides(name, s_h, o_h, config)
+    if (s_h, o_h) == (s_v, o_v):
+        return horizontal
+    vertical = scaled_overrides(name, s_v, o_v, config)
+    merged: dict[str, Any] = {}
+    for key, value in horizontal.items():
+        if isinstance(value, list) and len(value) == 3:
+            merged[key] = [value[0], value[1], vertical[key][2]]
+        elif key.startswith("z_"):
+            merged[key] = vertical[key]
+        elif key.startswith("xy_"):
+            merged[key] = value
+        else:
+            return None
+    return merged
+
+
+def tune(
+    name: str,
+    config: Any,
+    plant: Plant,
+    trajectory: Trajectory,
+    window: tuple[float, float],
+    progress: Callable[[str], None] | None = None,
+) -> Tuned:
+    """The gain set of ``name``'s family from ``config`` that meets the margins on
+    ``plant`` with the smallest predicted RMSE on ``trajectory`` over ``window``: per
+    axis where the family's gains are (the vertical first, then the horizontal with it),
+    else one scale for all."""
+    say = progress or (lambda _text: None)
+    try:
+        before: StabilityReport | None = check(name, config, plant)
+        before_prediction: Prediction | None = predict(name, config, plant, trajectory, window)
+    except ConfigError:
+        before, before_prediction = None, None
+    search = _Search(name, config, plant, trajectory, window, say)
+    bases: list[dict[str, Any]] = [{}]
+    if getattr(config, "observer_input", None) == "commanded":
+        bases.append({"observer_input": "realised"})
+    split = axis_overrides(name, (1.0, 1.0, 0.5, 0.5), config) is not None
+    best: Candidate | None = None
+    frontier: list[Candidate] = []
+    for base in bases:
+        if split:
+            vertical = search.axis(base, "vertical", None)
+            if vertical is not None:
+                frontier = search.axis(base, "horizontal", vertical) or []
+        else:
+            frontier = search.common(base)
+        if frontier:
+            best = min(frontier, key=lambda c: c.prediction.rmse)
+            break
+    return Tuned(name, before, before_prediction, best, tuple(frontier), search.checks)
+
+
+class _Search:
+    """One controller's search: the gain sets measured and flown so far."""
+
+    def __init__(
+        self,
+        name: str,
+        config: Any,
+        plant: Plant,
+        trajectory: Trajectory,
+        window: tuple[float, float],
+        say: Callable[[str], None],
+    ) -> None:
+        self.name, self.config, self.plant, self.trajectory, self.window, self.say = (
+            name, config, plant, trajectory, window, say
+        )  # fmt: skip
+        self.checks = 0
+
+    def _config(self, base: dict[str, Any], scale: Scale) -> tuple[dict[str, Any], Any] | None:
+        """The overrides (``base``'s, then the scales') and the config they make."""
+        scaled = axis_overrides(self.name, scale, self.config)
+        if scaled is None:
+            return None
+        overrides = base | scaled
+        try:
+            return overrides, with_overrides(self.config, overrides, self.name)
+        except ConfigError:
+            return None
+
+    def _fastest(
+        self, base: dict[str, Any], scale_at: Callable[[float], Scale], axes: tuple[str, ...]
+    ) -> Any:
+        """The fastest feedback scale meeting the margins on ``axes`` (bisection)."""
+        low, high, found = 0, len(FEEDBACK_SCALES), None
+        while low < high:  # the first (fastest) scale that meets: index in [low, high]
+            middle = (low + high) // 2
+            made = self._config(base, scale_at(FEEDBACK_SCALES[middle]))
+            self.checks += 1
+            report = None if made is None else meets(self.name, made[1], self.plant, axes)
+            if report is None:
+                low = middle + 1
+            else:
+                high, found = middle, (scale_at(FEEDBACK_SCALES[middle]), made)
+        return found
+
+    def _flown(
+        self, scale: Scale, made: tuple[dict[str, Any], Any], axes: tuple[str, ...] = AXES
+    ) -> Candidate | None:
+        """The set measured on ``axes`` again as a whole, and flown through the model."""
+        report = meets(self.name, made[1], self.plant, axes)
+        self.checks += 1
+        if report is None:
+            return None
+        predicted = predict(self.name, made[1], self.plant, self.trajectory, self.window)
+        self.say(f"{self.name}: {scale_text(scale)} meets the margins; predicted RMSE "
+                 f"{predicted.rmse:.4f} m")  # fmt: skip
+        return Candidate(scale, made[0], report, predicted)
+
+    def common(self, base: dict[str, Any]) -> list[Candidate]:
+        """One scale for every axis, per observer scale."""
+        found = []
+        for o in self._observers():
+            fastest = self._fastest(base, partial(_common, o), AXES)
+            if fastest is not None:
+                candidate = self._flown(*fastest)  # measured on every axis already
+                if candidate is not None:
+                    found.append(candidate)
+        return found
+
+    def axis(self, base: dict[str, Any], axis: str, vertical: Candidate | None) -> Any:
+        """The vertical's best scales (the horizontal kept), or with ``vertical`` chosen,
+        the horizontal's frontier."""
+        found = []
+        for o in self._observers():
+            v = None if vertical is None else vertical.scale
+            scale_at = partial(_vertical, o) if v is None else partial(_horizontal, v, o)
+            fastest = self._fastest(base, scale_at, (axis,))
+            if fastest is not None:
+                scale, made = fastest
+                candidate = self._flown(scale, made, (axis,) if vertical is None else AXES)
+                if candidate is not None:
+                    found.append(candidate)
+        if vertical is None:
+            return min(found, key=lambda c: c.prediction.rmse) if found else None
+        return found
+
+    def _observers(self) -> tuple[float, ...]:
+        return OBSERVER_SCALES if controller_spec(self.name).observer else (1.0,)
+
+
+def _common(o: float, s: float) -> Scale:
+    return (s, o, s, o)
+
+
+def _vertical(o: float, s: float) -> Scale:
+    """The vertical scaled, the horizontal as the mission has it."""
+    return (1.0, 1.0, s, o)
+
+
+def _horizontal(vertical: Scale, o: float, s: float) -> Scale:
+    return (s, o, vertical[2], vertical[3])
+
+
+def scale_text(scale: Scale) -> str:
+    s_h, o_h, s_v, o_v = scale
+    if (s_h, o_h) == (s_v, o_v):
+        return f"feedback × {s_h:g}, observer × {o_h:g}"
+    return f"horizontal × {s_h:g}/{o_h:g}, vertical × {s_v:g}/{o_v:g} (feedback/observer)"
