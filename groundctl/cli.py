@@ -285,6 +285,7 @@ def _setup(args: argparse.Namespace) -> Any:
         tick=getattr(args, "tick", "auto"),
         vehicle_model=load_vehicle_model(args.model) if args.model else None,
         frame=mocap_frame(args), skip_gates=frozenset(args.skip_gate), gate_wait=args.gate_wait,
+        ulog=not args.no_ulog,
     )  # fmt: skip
 
 
@@ -658,6 +659,10 @@ def _frame_and_gate_options(parser: argparse.ArgumentParser) -> None:
         "--skip-gate", action="append", default=[], choices=list(SKIPPABLE_GATES),
         metavar="NAME", help=f"arm although this gate fails (repeatable; said in events.log): "
         f"{', '.join(SKIPPABLE_GATES)}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--no-ulog", action="store_true",
+        help="do not download PX4's own log of the flight (px4.ulg) into its folder",
     )  # fmt: skip
     parser.add_argument(
         "--gate-wait", type=_seconds, default=GATE_WAIT, metavar="S",

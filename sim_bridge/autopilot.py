@@ -41,6 +41,8 @@ class SetupFaults:
     """m added to the vehicle's own position estimate (a local origin not the mocap's)."""
     preflight_failure: str | None = None
     """A pre-arm check that fails until the vehicle restarts, in PX4's words."""
+
+
 """s between commander/navigator updates (PX4's position controller runs at 100 Hz)."""
 
 
@@ -198,7 +200,11 @@ class Autopilot:
         """Every TICK: estimate, commander, and the setpoint for the next 10 ms."""
         self.estimate = self._estimate()
         failure = self.faults.preflight_failure
-        if failure and not self.commander.armed and self.sim.time >= self.failure_said + FAILURE_REPEAT:
+        if (
+            failure
+            and not self.commander.armed
+            and self.sim.time >= self.failure_said + FAILURE_REPEAT
+        ):
             self.failure_said = self.sim.time
             self.commander.say(CRITICAL, f"Preflight Fail: {failure}")
         before = self.commander.mode

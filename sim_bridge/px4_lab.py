@@ -44,8 +44,11 @@ API_PORT = 14540
 """PX4 SITL instance N sends its onboard/API link to UDP 14540 + N."""
 TRUTH_PORT = 19410
 """…and its SIH display link (HIL_STATE_QUATERNION) to UDP 19410 + N."""
+FLIGHT_LOG = {"SDLOG_MODE": 0, "SDLOG_PROFILE": 1}
+"""PX4's own flight log (ULog) from arming to disarming, its default topics: groundctl
+downloads it into the flight's folder after each flight, as from a vehicle."""
 QUIET = {"SDLOG_MODE": -1}
-"""PX4's own flight log (ULog) off: it costs CPU and disk on every run."""
+"""…or off (``--no-log``): it costs CPU and disk on every run."""
 SIH_IMU = {"EKF2_ACC_NOISE": 1.0, "EKF2_GYR_NOISE": 0.09}
 """EKF2 told the noise of SIH's simulated IMU, as a lab tunes EKF2 to its vehicle's.
 Armed, SIH adds white noise of 0.5, 1.7, 1.4 m/s² and 0.14, 0.07, 0.03 rad/s (x, y, z)
@@ -247,13 +250,13 @@ class GroundTruthMocap:
 
 
 def lab_parameters(
-    extra: Mapping[str, float] | None = None, vision: bool = True
+    extra: Mapping[str, float] | None = None, vision: bool = True, log: bool = True
 ) -> dict[str, float]:
     """The vision-only EKF2 setup (or, ``vision=False``, PX4's defaults: EKF2 on SIH's
-    simulated GPS, barometer and magnetometer), PX4's log off, EKF2's IMU noise that of
-    SIH (:data:`SIH_IMU`), then ``extra`` on top."""
+    simulated GPS, barometer and magnetometer), PX4's log on from arming to disarming
+    (or off), EKF2's IMU noise that of SIH (:data:`SIH_IMU`), then ``extra`` on top."""
     params: dict[str, float] = {p.name: p.value for p in VISION_LAB} if vision else {}
-    params.update(QUIET)
+    params.update(FLIGHT_LOG if log else QUIET)
     params.update(SIH_IMU)
     params.update(extra or {})
     return params
@@ -290,6 +293,10 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     px4.add_argument("--px4-log", metavar="FILE", help="keep PX4's console output here")
     px4.add_argument(
+        "--no-log", action="store_true",
+        help="PX4's own flight log (ULog) off (default: on from arming to disarming)",
+    )  # fmt: skip
+    px4.add_argument(
         "--ekf", choices=("vision", "gps"), default="vision",
         help="EKF2 on the vision groundctl forwards (a mocap lab, default) or on SIH's GPS, "
         "baro and magnetometer (PX4's defaults: for --position-source telemetry)",
@@ -324,7 +331,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ConfigError("px4-lab serves mocap: --mocap none makes no lab")
         sitl = Px4Sitl(
             Path(args.rootfs), args.instance,
-            lab_parameters(dict(args.param), vision=args.ekf == "vision"),
+            lab_parameters(dict(args.param), vision=args.ekf == "vision", log=not args.no_log),
             log_path=Path(args.px4_log) if args.px4_log else None,
         )  # fmt: skip
         if not args.attach:

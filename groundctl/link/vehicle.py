@@ -28,6 +28,7 @@ import numpy as np
 from groundctl.control.types import ConfigError, Setpoint, Vec
 from groundctl.flight.core import VehicleStatus
 from groundctl.flight.gates import VehicleHealth
+from groundctl.logs.px4_log import BootClock
 from groundctl.mocap.source import MocapStats, PoseSample
 from labspec.ranges import obeys
 
@@ -134,6 +135,8 @@ class VehicleLink:
         self.system_id: int | None = None
         """The autopilot's MAVLink system id, from its HEARTBEAT."""
         self.position_arrivals: deque[float] = deque(maxlen=512)
+        self.boot_clock = BootClock()
+        """PX4's boot time → CLOCK_MONOTONIC, for its ULog beside ticks.csv."""
         self.refused = 0
         """Telemetry values refused by :mod:`labspec.ranges` (positions, attitudes)."""
 
@@ -162,10 +165,12 @@ class VehicleLink:
                 (name, subscribe(lambda data, _user, handler=handler: self._guarded(handler, data)))
             )
         for message, handler in (("HEARTBEAT", self._on_heartbeat),
-                                 ("SYS_STATUS", self._on_sys_status)):  # fmt: skip
+                                 ("SYS_STATUS", self._on_sys_status),
+                                 ("LOCAL_POSITION_NED", self._on_boot_time)):  # fmt: skip
             self._direct_handles.append(
                 self._direct.subscribe_message(
-                    message, lambda m, _user, handler=handler: self._guarded(handler, m)
+                    message,  # each with its arrival, read on MAVSDK's thread
+                    lambda m, _user, handler=handler: self._guarded(handler, (time.monotonic(), m)),
                 )
             )
 
@@ -177,12 +182,14 @@ class VehicleLink:
             self._direct.unsubscribe_message(handle)
         self._direct_handles.clear()
 
-    def _on_heartbeat(self, message: Any) -> None:
+    def _on_heartbeat(self, arrived: tuple[float, Any]) -> None:
+        _, message = arrived
         if message.component_id == 1:  # the autopilot's, not a camera's or the GCS's
             self.system_id = int(message.system_id)
             self._update(heartbeat_time=time.monotonic())
 
-    def _on_sys_status(self, message: Any) -> None:
+    def _on_sys_status(self, arrived: tuple[float, Any]) -> None:
+        _, message = arrived
         fields = json.loads(message.fields_json)
         present = int(fields.get("onboard_control_sensors_present", 0)) & VISION_POSITION
         healthy = int(fields.get("onboard_control_sensors_health", 0)) & VISION_POSITION
@@ -190,6 +197,13 @@ class VehicleLink:
             uplink_loss=float(fields.get("drop_rate_comm", 0)) / 10000.0,
             vision=bool(healthy) if present else None,
         )
+
+    def _on_boot_time(self, arrived: tuple[float, Any]) -> None:
+        """PX4's boot clock against ours (:class:`groundctl.logs.px4_log.BootClock`),
+        from the arrival taken on MAVSDK's thread, before the hand-over's delay."""
+        arrival, message = arrived
+        boot_ms = json.loads(message.fields_json)["time_boot_ms"]
+        self.boot_clock.add(arrival, float(boot_ms) / 1000.0)
 
     def _on_status_text(self, status: Any) -> None:
         text = str(status.text)

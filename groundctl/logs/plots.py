@@ -1,10 +1,12 @@
 """PNG plots of a flight, drawn from its per-tick log alone (so they can be redrawn
-from any log folder): trajectory vs reference (3-D and top view), error per axis, and
-f̂ per axis."""
+from any log folder): trajectory vs reference (3-D and top view), error per axis, f̂ per
+axis, and where PX4's own log was downloaded (px4.csv), groundctl's attitude setpoint
+beside PX4's setpoint and estimate."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -65,8 +67,34 @@ def plot_flight(folder: Path, title: str, window: tuple[float, float] | None = N
         axes[0].set_title(f"{title}: {label}")
         fig.tight_layout()
         written.append(_save(fig, folder / f"{name}.png"))
+    if (folder / "px4.csv").exists():
+        written.append(_attitude(plt, folder, title, ticks, window))
     plt.close("all")
     return written
+
+
+def _attitude(
+    plt: Any, folder: Path, title: str, ticks: dict[str, Any], window: tuple[float, float] | None
+) -> Path:
+    """``attitude.png``: roll and pitch as groundctl sent them, as PX4 took them (its
+    attitude setpoint) and as PX4 estimated them, on the one clock."""
+    from groundctl.logs.px4_log import read_px4
+
+    px4 = read_px4(folder / "px4.csv")
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 5.5))
+    for ax, angle in zip(axes, ("roll", "pitch"), strict=True):
+        ax.plot(ticks["t"], np.degrees(ticks[f"sp_{angle}"]), "C0", lw=1, label="groundctl sent")
+        ax.plot(px4["t"], np.degrees(px4[f"sp_{angle}"]), "C1--", lw=1, label="PX4 setpoint")
+        ax.plot(px4["t"], np.degrees(px4[angle]), "C2", lw=1, label="PX4 estimate")
+        ax.set_ylabel(f"{angle} °")
+        ax.grid(alpha=0.3)
+        if window is not None:
+            ax.axvspan(*window, color="C2", alpha=0.08)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("mission time s")
+    axes[0].set_title(f"{title}: attitude, groundctl's and PX4's own log")
+    fig.tight_layout()
+    return _save(fig, folder / "attitude.png")
 
 
 def _save(fig: object, path: Path) -> Path:

@@ -43,6 +43,7 @@ from groundctl.flight.core import (
 )
 from groundctl.flight.gates import GATE_NAMES, GateSettings
 from groundctl.link.receipts import ReceiptListener
+from groundctl.link.ulog import download_flight_log
 from groundctl.link.vehicle import TELEMETRY_COLUMNS, CommandResult, TelemetrySnapshot, VehicleLink
 from groundctl.logs.metrics import flight_metrics, tracking_metrics
 from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
@@ -190,6 +191,8 @@ class FlightOptions:
     """Gates not to refuse on (``--skip-gate NAME``), each said in events.log."""
     gate_wait: float = GATE_WAIT
     """s a failing gate may take to pass before the flight is refused."""
+    ulog: bool = True
+    """Download PX4's own log of the flight into its folder once disarmed (``--no-ulog``)."""
 
     def __post_init__(self) -> None:
         if self.position_source not in ("mocap", "telemetry"):
@@ -490,6 +493,7 @@ class LiveFlight:
             )
         metrics["observer_input"] = getattr(self.config, "observer_input", "none")
         self.log.write_json("metrics.json", metrics)
+        await self._px4_log()
         try:
             from groundctl.logs.plots import plot_flight
 
@@ -498,6 +502,18 @@ class LiveFlight:
         except Exception as err:  # plots are a convenience; the data is already safe
             self.tell(f"plots failed: {err!r}")
         return FlightResult(outcome, self.log.folder, metrics)
+
+    async def _px4_log(self) -> None:
+        """PX4's ULog of the flight, once the vehicle is disarmed (PX4 closes it then)."""
+        if not self.opts.ulog:
+            self.tell("PX4 log: not downloaded (--no-ulog)")
+            return
+        if self.link.snapshot().armed:
+            self.tell("PX4 log: not downloaded, the vehicle is still armed (PX4 writes it)")
+            return
+        began = self.core.began if math.isfinite(self.core.began) else self.log.started
+        await download_flight_log(self.link.system, self.log.folder, self.link.boot_clock,
+                                  began, self.tell)  # fmt: skip
 
     async def _settle_commands(self) -> None:
         """Commands still unanswered get ANSWER_WAIT s more; their answers are logged."""

@@ -301,6 +301,7 @@ class FlightSetup:
     """How the mocap's poses become NED (``--mocap-frame``, ``--mocap-yaw``)."""
     skip_gates: frozenset[str] = frozenset()
     gate_wait: float = GATE_WAIT
+    ulog: bool = True
 
 
 def known_vehicle(mission: Mission, setup: FlightSetup) -> tuple[KnownModel, VehicleModel | None]:
@@ -350,7 +351,7 @@ def fly_command(
                 name, setup.position_source, apply_disturbances=setup.sim,
                 excitation=excitation, attitude_loop=loop_model, force=setup.force,
                 tick=setup.tick, receipts_port=receipts, skip_gates=setup.skip_gates,
-                gate_wait=setup.gate_wait, mission_file=mission.source,
+                gate_wait=setup.gate_wait, mission_file=mission.source, ulog=setup.ulog,
                 model_file=vehicle_file.source if vehicle_file is not None else None,
             )  # fmt: skip
             return await run_flight(

@@ -323,6 +323,10 @@ class PX4Vehicle(CommandHandling, ParameterService, TelemetryStreams):
             )
         )
 
+    def _on_log_request_list(self, link: Link, msg: Any) -> None:
+        """No flight logs kept (as PX4 with SDLOG_MODE -1): one LOG_ENTRY saying none."""
+        link.send(link.conn.mav.log_entry_encode(0, 0, 0, 0, 0))
+
     def _on_timesync(self, link: Link, msg: Any) -> None:
         if msg.tc1 == 0:
             now_ns = int(self.sim.time * 1e9) + 1
@@ -418,6 +422,7 @@ PX4Vehicle._HANDLERS.update(
         "MISSION_CLEAR_ALL": PX4Vehicle._on_mission_clear,
         "MISSION_COUNT": PX4Vehicle._on_mission_count,
         "TIMESYNC": PX4Vehicle._on_timesync,
+        "LOG_REQUEST_LIST": PX4Vehicle._on_log_request_list,
         "FILE_TRANSFER_PROTOCOL": PX4Vehicle._on_ftp,
         "PING": PX4Vehicle._on_ping,
     }
