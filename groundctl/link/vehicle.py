@@ -83,9 +83,10 @@ ATTITUDE_FRESH = 0.05
 """s the autopilot's own attitude estimate counts as current (it streams at 200 Hz)."""
 POSITION_FRESH = 0.2
 """s its local position counts as current (PX4 streams it at 30 Hz to an API link)."""
-FAILURE_OUTSTANDING = 10.0
-"""s a ``Preflight Fail`` counts as outstanding once heard (PX4 says it again on every
-arming attempt); as long as PX4 reports itself not armable, the newest one stays."""
+FAILURE_OUTSTANDING = 3.0
+"""s a ``Preflight Fail`` counts as outstanding once heard (PX4 says it when a check
+starts failing and on every arming attempt); as long as PX4 reports itself not armable,
+the newest one stays as the reason."""
 PREFLIGHT_FAIL = "Preflight Fail:"
 VISION_POSITION = 128
 """MAV_SYS_STATUS_SENSOR_VISION_POSITION."""

@@ -67,8 +67,10 @@ ANSWER_WAIT = 5.0
 """s a finished flight waits for commands still unanswered before it lets them go."""
 ERROR_HOLD = 0.5
 """s an exception mid-flight waits for its hold command before it goes on."""
-GATE_WAIT = 10.0
-"""s a failing gate may take to pass (EKF2 taking up the vision stream) before refusing."""
+GATE_WAIT = 30.0
+"""s a failing gate may take to pass before refusing: a vehicle just switched on takes
+10–20 s for EKF2 to take up the vision ("Preflight Fail: horizontal position unstable"
+from PX4 SITL meanwhile)."""
 GATE_HOLD = 1.0
 """s every gate must pass in a row: an EKF2 starting on a new vision stream reports
 healthy, then a health failure, for a moment."""
