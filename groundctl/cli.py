@@ -489,14 +489,15 @@ def _tune(args: argparse.Namespace) -> int:
                          f"{before:.4f} → —"))  # fmt: skip
             continue
         best = tuned.best
+        scales = scale_text(best.scale, best.position)
         gains[name] = best.overrides | {
-            "why": f"groundctl tune on {Path(args.model).name}: {scale_text(best.scale)} of "
+            "why": f"groundctl tune on {Path(args.model).name}: {scales} of "
             f"the mission's gains keeps {_margins(best.report)}, predicted RMSE "
             f"{best.prediction.rmse:.4f} m"
         }
         predicted = f"{before:.4f} → {best.prediction.rmse:.4f}"
         rows.append((name, _margins(tuned.before), _margins(best.report),
-                     scale_text(best.scale), predicted))  # fmt: skip
+                     scales, predicted))  # fmt: skip
     heads = ("controller", "margins before", "margins after", "scales of the mission's gains",
              "predicted RMSE m")  # fmt: skip
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(heads)] if rows else []
@@ -513,6 +514,22 @@ def _tune(args: argparse.Namespace) -> int:
         load_mission(out)  # what was written reads back
         print(f"wrote {out}: groundctl fly {out}")
     return 0 if len(gains) == len(rows) else 1
+
+
+def _lab_check(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from groundctl.runtime.lab_check import lab_check
+
+    def say(text: str) -> None:
+        print(text, flush=True)
+
+    try:
+        return asyncio.run(lab_check(args.connect, args.mocap, mocap_frame(args), args.still,
+                                     args.turn, args.declination, say, args.timeout))  # fmt: skip
+    except (ConnectionError, OSError) as err:
+        print(f"groundctl: {err}", file=sys.stderr)
+        return 2
 
 
 def _lab_params(args: argparse.Namespace) -> int:
@@ -637,9 +654,8 @@ def _vehicle_options(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
-def _frame_and_gate_options(parser: argparse.ArgumentParser) -> None:
-    """How the mocap's poses become NED, and the gates before arming (fly, identify)."""
-    from groundctl.runtime.flight import GATE_WAIT, SKIPPABLE_GATES
+def _frame_options(parser: argparse.ArgumentParser) -> None:
+    """How the mocap's poses become NED (fly, identify, lab-check)."""
     from labspec.frames import WORLDS
 
     parser.add_argument(
@@ -655,6 +671,13 @@ def _frame_and_gate_options(parser: argparse.ArgumentParser) -> None:
         "--mocap-body-yaw", type=_degrees, default=0.0, metavar="DEG",
         help="the rigid body's forward axis DEG right of the vehicle's nose",
     )  # fmt: skip
+
+
+def _frame_and_gate_options(parser: argparse.ArgumentParser) -> None:
+    """The mocap's frame, the gates before arming and PX4's log (fly, identify)."""
+    from groundctl.runtime.flight import GATE_WAIT, SKIPPABLE_GATES
+
+    _frame_options(parser)
     parser.add_argument(
         "--skip-gate", action="append", default=[], choices=list(SKIPPABLE_GATES),
         metavar="NAME", help=f"arm although this gate fails (repeatable; said in events.log): "
@@ -840,6 +863,23 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated names (default: {everyone})",
     )  # fmt: skip
     check.set_defaults(run=_check)
+
+    lab = commands.add_parser(
+        "lab-check",
+        help="the mocap against the vehicle on the ground and turned by hand: frame, "
+        "heading, body alignment, vision delay, EKF2 settings; never arms",
+    )
+    lab.add_argument("--connect", default=DEFAULT_CONNECT, metavar="URL", help="MAVSDK URL")
+    lab.add_argument("--mocap", default=DEFAULT_MOCAP, metavar="URL", help="the mocap system")
+    _frame_options(lab)
+    lab.add_argument("--still", type=_seconds, default=5.0, metavar="S",
+                     help="s on the ground, still (default 5)")  # fmt: skip
+    lab.add_argument("--turn", type=_seconds, default=25.0, metavar="S",
+                     help="s turned by hand, 0: no turn (default 25)")  # fmt: skip
+    lab.add_argument("--declination", type=_degrees, default=0.0, metavar="DEG",
+                     help="the lab's magnetic declination, east positive (default 0)")  # fmt: skip
+    lab.add_argument("--timeout", type=_seconds, default=60.0, metavar="S")
+    lab.set_defaults(run=_lab_check)
 
     tune = commands.add_parser(
         "tune",

@@ -102,6 +102,13 @@ def add_mocap_arguments(parser: argparse.ArgumentParser, group: argparse._Argume
         metavar="DEG",
         help="the mocap world turned DEG about down from north (default 0)",
     )
+    mocap.add_argument(
+        "--mocap-body-yaw",
+        type=number(-360.0, 360.0),
+        default=0.0,
+        metavar="DEG",
+        help="the rigid body's forward axis DEG right of the vehicle's nose (default 0)",
+    )
     mocap.add_argument("--mocap-data-port", type=PORT, default=1511, metavar="PORT")
     mocap.add_argument("--mocap-unicast", action="store_true", help="unicast to connected clients")
     mocap.add_argument(
@@ -213,6 +220,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=(0.0, 0.0, 0.0),
         metavar="N,E,D",
         help="m added to the vehicle's own position estimate (its origin not the mocap's)",
+    )
+    faults.add_argument(
+        "--hand",
+        type=NON_NEGATIVE,
+        metavar="START",
+        help="from START s on, an operator's hand lifts the disarmed vehicle and turns it "
+        "(roll, pitch, then yaw; 18 s), as groundctl lab-check asks",
     )
     faults.add_argument(
         "--preflight-fail",
@@ -334,6 +348,7 @@ def mocap_options(args: argparse.Namespace) -> MocapOptions | None:
         rate_hz=args.mocap_rate,
         up_axis=args.mocap_up,
         yaw_offset_deg=args.mocap_yaw,
+        body_yaw_deg=args.mocap_body_yaw,
         position_noise=args.mocap_noise * 1e-3,
         latency=args.mocap_latency * 1e-3,
         drop_probability=args.mocap_drop,
@@ -389,6 +404,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         flush=True,
     )
     from sim_bridge.autopilot import SetupFaults
+    from sim_bridge.disturbances.hand import HandMotion
     from sim_bridge.mavlink.vehicle import PX4Vehicle, VehicleOptions
 
     try:
@@ -402,6 +418,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed,
             receipts=args.setpoint_receipts,
             faults=SetupFaults(args.estimate_offset, args.preflight_fail or None),
+            hand=None if args.hand is None else HandMotion(args.hand),
         )
         vehicle = PX4Vehicle(options)
     except ConfigError as err:

@@ -556,6 +556,17 @@ class Simulation:
             self.origin_position(), self.origin_velocity(), self.x[body.QUAT : body.QUAT + 4].copy()
         )
 
+    def held(self, origin: Vec, attitude: Vec, rates: Vec) -> None:
+        """A hand holds the vehicle: its origin at ``origin`` (NED), ``attitude``, body
+        ``rates``; the body moves with the hand (the origin at rest)."""
+        x = self.x
+        x[body.QUAT : body.QUAT + 4] = attitude
+        x[body.RATE : body.RATE + 3] = rates
+        rot = body._rotation(attitude)
+        cog = self.airframe.cog
+        x[body.POS : body.POS + 3] = origin + rot @ cog
+        x[body.VEL : body.VEL + 3] = rot @ np.cross(rates, cog)
+
     def set_load(self, position: Vec, velocity: Vec | None = None) -> None:
         """Place the slung load (NED, m) — e.g. to start a swing; it must be within the
         cable's reach of the attach point."""

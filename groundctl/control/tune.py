@@ -27,6 +27,15 @@ FEEDBACK_SCALES = (2.0, 1.5, 1.25, 1.0, 0.85, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)
 """Feedback bandwidth × s tried, fastest first."""
 OBSERVER_SCALES = (1.5, 1.0, 0.7, 0.5, 0.35, 0.25)
 """Observer bandwidth × o tried."""
+RESERVE = (2.0, 0.5)
+"""° of phase and dB of gain kept beyond the margins: the flight checks again on the
+pose stream it measures, whose rate and latency move them (about 1° per 4 ms of latency
+on PX4 SITL's loop; a set tuned to the edge was refused at 9 ms against the 5 assumed)."""
+POSITION_SCALES = (2.0, 1.5, 1.25, 1.1)
+"""The horizontal position gain × p tried on the best sets found: on a loop whose lag
+limits the velocity loop, a stiffer position loop may still keep the margins."""
+POSITION_GAINS = {"cfo-mcpcc": "k_p", "ieso-mcpcc": "k_p", "px4-pid": "xy_p"}
+"""Each family's position gain (a vector's north and east entries are the horizontal)."""
 
 
 @dataclass(frozen=True)
@@ -36,6 +45,8 @@ class Candidate:
     overrides: dict[str, Any]
     report: StabilityReport
     prediction: Prediction
+    position: float = 1.0
+    """The horizontal position gain's extra × p (:data:`POSITION_SCALES`)."""
 
 
 @dataclass(frozen=True)
@@ -54,16 +65,19 @@ class Tuned:
 def meets(
     name: str, config: Any, plant: Plant, axes: tuple[str, ...] = AXES
 ) -> StabilityReport | None:
-    """:func:`check`'s report if ``config`` is valid and meets the margins on ``axes``;
-    None at the first axis that misses (the vertical first: its fast crossover is judged
-    on the short record, the horizontal's slow one often needs the long record too)."""
+    """:func:`check`'s report if ``config`` is valid and meets the margins with
+    :data:`RESERVE` in hand on ``axes``; None at the first axis that misses (the vertical
+    first: its fast crossover is judged on the short record, the horizontal's slow one
+    often needs the long record too)."""
     measured = {}
     for axis in sorted(axes, key=lambda a: a != "vertical"):
         try:
             report = check(name, config, plant, [axis])
         except ConfigError:  # not valid, or cannot run at this rate
             return None
-        if not report.ok:
+        phase, gain = RESERVE
+        need = (report.min_phase_margin_deg + phase, report.min_gain_margin_db + gain)
+        if not all(a.meets(*need) for a in report.axes):
             return None
         measured[axis] = report.axes[0]
     return StabilityReport(name, plant.loop, tuple(measured[a] for a in AXES if a in measured))
@@ -127,6 +141,7 @@ def tune(
         else:
             frontier = search.common(base)
         if frontier:
+            frontier += search.position(sorted(frontier, key=lambda c: c.prediction.rmse)[:3])
             best = min(frontier, key=lambda c: c.prediction.rmse)
             break
     return Tuned(name, before, before_prediction, best, tuple(frontier), search.checks)
@@ -217,6 +232,47 @@ class _Search:
             return min(found, key=lambda c: c.prediction.rmse) if found else None
         return found
 
+    def position(self, best: list[Candidate]) -> list[Candidate]:
+        """Each of ``best`` with its horizontal position gain raised as far as the
+        margins allow (bisection of :data:`POSITION_SCALES`)."""
+        key = POSITION_GAINS.get(self.name)
+        if key is None:
+            return []
+        found = []
+        for candidate in best:
+
+            def raised(p: float, c: Candidate = candidate) -> tuple[dict[str, Any], Any] | None:
+                value = c.overrides.get(key, getattr(self.config, key))
+                gain = ([value[0] * p, value[1] * p, *value[2:]] if isinstance(value, list | tuple)
+                        else value * p)  # fmt: skip
+                overrides = c.overrides | {key: gain}
+                try:
+                    return overrides, with_overrides(self.config, overrides, self.name)
+                except ConfigError:
+                    return None
+
+            low, high, made = 0, len(POSITION_SCALES), None
+            while low < high:
+                middle = (low + high) // 2
+                attempt = raised(POSITION_SCALES[middle])
+                self.checks += 1
+                if (
+                    attempt is None
+                    or meets(self.name, attempt[1], self.plant, ("horizontal",)) is None
+                ):
+                    low = middle + 1
+                else:
+                    high, made = middle, attempt
+            if made is not None:
+                scale = candidate.scale
+                flown = self._flown(scale, made)
+                if flown is not None:
+                    p = POSITION_SCALES[high]
+                    self.say(f"{self.name}: with the position gain × {p:g}: predicted RMSE "
+                             f"{flown.prediction.rmse:.4f} m")  # fmt: skip
+                    found.append(Candidate(scale, made[0], flown.report, flown.prediction, p))
+        return found
+
     def _observers(self) -> tuple[float, ...]:
         return OBSERVER_SCALES if controller_spec(self.name).observer else (1.0,)
 
@@ -234,8 +290,10 @@ def _horizontal(vertical: Scale, o: float, s: float) -> Scale:
     return (s, o, vertical[2], vertical[3])
 
 
-def scale_text(scale: Scale) -> str:
+def scale_text(scale: Scale, position: float = 1.0) -> str:
     s_h, o_h, s_v, o_v = scale
     if (s_h, o_h) == (s_v, o_v):
-        return f"feedback × {s_h:g}, observer × {o_h:g}"
-    return f"horizontal × {s_h:g}/{o_h:g}, vertical × {s_v:g}/{o_v:g} (feedback/observer)"
+        text = f"feedback × {s_h:g}, observer × {o_h:g}"
+    else:
+        text = f"horizontal × {s_h:g}/{o_h:g}, vertical × {s_v:g}/{o_v:g} (feedback/observer)"
+    return text + (f", horizontal position gain × {position:g}" if position != 1.0 else "")

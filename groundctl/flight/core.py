@@ -416,7 +416,8 @@ class FlightCore:
         self._note_interval(pose)
         mocap_pose, estimate = self._compared(pose, status, mocap)
         view = GateView(now, mocap_pose, pose, estimate, status.attitude, status.health,
-                        pose_rate, self.intervals, status.link_age)  # fmt: skip
+                        pose_rate, self.intervals, status.link_age,
+                        landed=not status.in_air)  # fmt: skip
         gates = judge(view, self.plan.guard, settings, self.plan.rate_window)
         before = {g.name: g.state for g in self.gates}
         for gate in gates:  # a failure, a recovery, a skip: once each

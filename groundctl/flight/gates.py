@@ -42,6 +42,8 @@ FRAME_POSITION_TOLERANCE = 0.15
 """m within which a candidate frame's position must meet the vehicle's estimate."""
 FRAME_INFORMATIVE = 0.3
 """m from the origin beyond which a position's direction tells the world's yaw."""
+FLOOR_TOLERANCE = 0.3
+"""m from the mocap's floor plane a landed vehicle's body may be (its markers' height)."""
 ORIGIN_JUMP = 10.0
 """m of height between the mocap and the estimate beyond which the vehicle's global
 origin (its altitude) is the likely cause: EKF2 moves its local z with it."""
@@ -98,6 +100,8 @@ class GateView:
     intervals: Sequence[float]
     """The newest pose intervals, s."""
     link_age: float
+    landed: bool = False
+    """The vehicle says it is on the ground: its body is on the mocap's floor."""
 
 
 @dataclass(frozen=True)
@@ -179,18 +183,25 @@ def _position_yaw(candidate: Vec, estimate: Vec) -> float | None:
 
 
 def frame_fix(
-    convention: FrameConvention, mocap: PoseSample, attitude: Vec | None, estimate: Vec | None
+    convention: FrameConvention,
+    mocap: PoseSample,
+    attitude: Vec | None,
+    estimate: Vec | None,
+    landed: bool = False,
 ) -> FrameFix | None:
     """The convention (of :data:`labspec.frames.WORLDS`) and world yaw under which the
     raw mocap pose behind ``mocap`` (read with ``convention``) agrees with the vehicle's
-    attitude and position: the same up axis first, then the smallest change of yaw. None:
-    none does (a rigid body not aligned with the vehicle, or the position is off for
+    attitude, its own position ``estimate`` (one of its own: not fused from this mocap)
+    and, ``landed``, the floor: the same up axis first, then the smallest change of yaw.
+    None: none does (a rigid body not aligned with the vehicle, or the position is off for
     another reason)."""
     raw_p, raw_q = convention.from_ned(mocap.position, mocap.attitude)
     in_use = math.degrees(convention.yaw_offset)
     found: list[tuple[bool, float, FrameFix]] = []
     for name in WORLDS:
         p, q = FrameConvention(name, 0.0, convention.body_alignment).to_ned(raw_p, raw_q)
+        if landed and abs(float(p[2])) > FLOOR_TOLERANCE:
+            continue
         yaws: list[float] = []
         if attitude is not None:
             diff = attitude_difference(q, attitude)
@@ -278,10 +289,12 @@ def _rate_gate(view: GateView, guard: GuardLimits, window: tuple[float, float] |
 
 
 def _frame_gate(view: GateView, settings: GateSettings) -> tuple[Gate, FrameFix | None]:
-    """The mocap's frame: does another convention explain a mismatch of attitude or of
-    the position's direction with the vehicle's own estimate?"""
-    mocap, attitude, estimate, frame = view.mocap, view.attitude, view.estimate, settings.frame
-    if mocap is None or frame is None or (attitude is None and estimate is None):
+    """The mocap's frame: does another convention explain a mismatch of attitude, of the
+    position's direction with the vehicle's own estimate (one not fused from this mocap),
+    or of a landed vehicle's height with the floor?"""
+    mocap, attitude, frame = view.mocap, view.attitude, settings.frame
+    own = None if settings.forwarding else view.estimate  # fused, it follows the mocap
+    if mocap is None or frame is None or (attitude is None and own is None and not view.landed):
         return Gate("frame", "n/a", "no mocap and vehicle estimate to compare"), None
     values = "no vehicle attitude"
     if attitude is not None:
@@ -289,17 +302,27 @@ def _frame_gate(view: GateView, settings: GateSettings) -> tuple[Gate, FrameFix 
         values = (f"mocap − vehicle roll {diff.roll:+.1f}°, pitch {diff.pitch:+.1f}°, yaw "
                   f"{diff.yaw:+.1f}° (limits {TILT_TOLERANCE:g}°, {TILT_TOLERANCE:g}°, "
                   f"{YAW_TOLERANCE:g}°)")  # fmt: skip
+    height = float(mocap.position[2])
+    if view.landed:
+        values += f"; landed, {-height:+.2f} m above the mocap's floor"
     attitude_ok = attitude is None or attitude_difference(mocap.attitude, attitude).ok
-    apart = math.inf if estimate is None else float(np.linalg.norm(estimate - mocap.position))
-    if attitude_ok and (estimate is None or apart <= POSITION_TOLERANCE):
+    apart = 0.0 if own is None else float(np.linalg.norm(own - mocap.position))
+    floor_ok = not view.landed or abs(height) <= FLOOR_TOLERANCE
+    if attitude_ok and apart <= POSITION_TOLERANCE and floor_ok:
         return Gate("frame", "pass", values), None
-    fix = frame_fix(frame, mocap, attitude, estimate)
+    fix = frame_fix(frame, mocap, attitude, own, view.landed)
     if fix is not None:
         return Gate("frame", "FAIL", f"{values}: {fix.cause}; fix: {fix.option}"), fix
     if not attitude_ok:
         text = (f"{values}: no mocap frame explains it — the rigid body is not aligned with "
                 "the vehicle; fix: re-create it with the vehicle level and its nose along the "
                 "mocap's forward axis (groundctl lab-check)")  # fmt: skip
+        return Gate("frame", "FAIL", text), None
+    if not floor_ok:
+        text = (
+            f"{values}: no mocap frame puts it on the floor — fix: the mocap's ground "
+            "plane (set it with the calibration square on the floor)"
+        )
         return Gate("frame", "FAIL", text), None
     return Gate("frame", "pass", values + "; the position is off for another reason"), None
 

@@ -9,6 +9,7 @@ the line and the field, before anything is armed.
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -374,7 +375,7 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
     if "model" in vehicle:
         if not isinstance(vehicle["model"], str):
             raise reader.fail("must be a vehicle file's path", "model", "vehicle")
-        vehicle_model = str(Path(source).parent / vehicle["model"])
+        vehicle_model = os.path.normpath(Path(source).parent / vehicle["model"])
 
     ctrl = data.get("controller", {})
     reader.only("controller", ctrl, {"name", "rate_hz", "gains"})

@@ -25,6 +25,7 @@ from groundctl.control.types import ConfigError
 from labspec.px4_params import DISTURBANCE_PARAMS, PARAM_BY_NAME, ParamTable
 from labspec.ranges import OutOfRangeError, check, unit_quaternion
 from sim_bridge.autopilot import TICK, Autopilot, SetupFaults
+from sim_bridge.disturbances.hand import LIFT, HandMotion
 from sim_bridge.mavlink.commander import WARNING, Commander, Health
 from sim_bridge.mavlink.commands import CommandHandling
 from sim_bridge.mavlink.estimator import Estimate, PositionEstimator, VisionSample
@@ -65,6 +66,8 @@ class VehicleOptions:
     seed: int = 0
     receipts: tuple[str, int] | None = None
     """Where to send setpoint receipts (:mod:`labspec.receipts`), or None."""
+    hand: HandMotion | None = None
+    """An operator turning the disarmed vehicle by hand (``--hand``, for lab-check)."""
     faults: SetupFaults = field(default_factory=SetupFaults)
     """The lab's set-up gone wrong on purpose (``--estimate-offset``, ``--preflight-fail``)."""
 
@@ -101,6 +104,7 @@ class PX4Vehicle(CommandHandling, ParameterService, TelemetryStreams):
         for name in DISTURBANCE_PARAMS:
             if self.params[name] != PARAM_BY_NAME[name].default:
                 self._apply_disturbance_param(name)
+        self.stood_at = self.sim.origin_position()
         self.previous_velocity = np.zeros(3)
         self.acceleration = np.zeros(3)
         self.next_tick = 0.0
@@ -178,12 +182,21 @@ class PX4Vehicle(CommandHandling, ParameterService, TelemetryStreams):
                 self.next_tick += TICK
             velocity = self.sim.origin_velocity()
             self.sim.advance(SLICE)
+            self._held()
             self.acceleration = (self.sim.origin_velocity() - velocity) / SLICE
             if self.mocap is not None:
                 self.mocap.publish(
                     self.sim.origin_position(), self.sim.x[6:10], self.wall_time_of_sim()
                 )
             self._send_streams()
+
+    def _held(self) -> None:
+        """``--hand``: while disarmed, the operator's hand moves the vehicle."""
+        hand = self.options.hand
+        if hand is None or self.commander.armed or not hand.holding(self.sim.time):
+            return
+        lifted = self.stood_at + np.array([0.0, 0.0, -LIFT])
+        self.sim.held(lifted, hand.attitude(self.sim.time), hand.rates(self.sim.time))
 
     # -- the wire ----------------------------------------------------------------------
     def poll(self) -> None:

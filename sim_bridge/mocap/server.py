@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundctl.control.rotations import quat_multiply
+from groundctl.control.rotations import quat_from_euler, quat_multiply
 from groundctl.control.types import ConfigError, Vec
 from labspec import natnet
 from labspec.frames import FrameConvention
@@ -44,6 +44,9 @@ class MocapOptions:
     yaw_offset_deg: float = 0.0
     """deg about down from north to the mocap world's forward axis (a lab's floor frame
     not set up along north; groundctl's ``--mocap-yaw`` undoes it)."""
+    body_yaw_deg: float = 0.0
+    """deg the rigid body's forward axis is turned right of the vehicle's nose
+    (groundctl's ``--mocap-body-yaw`` undoes it)."""
     position_noise: float = MocapModel.position_noise
     """m, standard deviation per axis."""
     attitude_noise_deg: float = MocapModel.attitude_noise_deg
@@ -78,11 +81,12 @@ class MocapOptions:
         lo, hi = self.occlusion_duration
         if not 0.0 < lo <= hi:
             raise ConfigError(f"mocap occlusion duration must be 0 < min <= max, got {(lo, hi)}")
-        if not math.isfinite(self.yaw_offset_deg):
-            raise ConfigError(f"mocap yaw offset must be finite, got {self.yaw_offset_deg!r}")
+        if not (math.isfinite(self.yaw_offset_deg) and math.isfinite(self.body_yaw_deg)):
+            raise ConfigError("mocap yaw offsets must be finite")
         name = "motive-y-up" if self.up_axis == "y" else "z-up-flu"
         yaw = math.radians(self.yaw_offset_deg)
-        object.__setattr__(self, "_convention", FrameConvention(name, yaw))
+        align = tuple(float(v) for v in quat_from_euler(0.0, 0.0, math.radians(self.body_yaw_deg)))
+        object.__setattr__(self, "_convention", FrameConvention(name, yaw, align))
 
     @property
     def convention(self) -> FrameConvention:

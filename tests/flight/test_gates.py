@@ -194,7 +194,7 @@ def test_the_estimate_is_watched_against_the_mocap_in_flight() -> None:
     flight = Flight()
     flight.core.plan = FlightPlan.for_mission(
         parse_mission(HOVER.format(extra=""), "<test>"), RATE, MODEL.hover_thrust,
-        gates=GateSettings(FrameConvention(), True, True),
+        gates=GateSettings(None, True, True),  # no frame to judge: the helper's pose is 1 m up
     )  # fmt: skip
     flight.airborne_mission()
     core, now = flight.core, flight.now
@@ -212,3 +212,22 @@ def test_the_estimate_is_watched_against_the_mocap_in_flight() -> None:
     assert any("estimate jumped N, E, D = +0.30, +0.00, +0.00 m" in e for e in events)
     assert core.phase == Phase.FAILSAFE
     assert core.outcome.reason == "the vehicle's estimate is 0.70 m from the mocap (limit 0.5)"
+
+
+def test_a_landed_vehicle_shows_the_up_axis_even_on_an_estimate_fused_from_the_mocap() -> None:
+    """Level, nose along the mocap's X: a Z-up stream read as Y up looks level too; off
+    the origin it puts the landed vehicle below the floor — and PX4's estimate, fused
+    from that very mocap, agrees with it, so only the floor tells."""
+    level = quat_from_euler(0.0, 0.0, 0.0)
+    standing = (1.5, 1.0, 0.0)
+    mocap = seen_as(standing, level, FrameConvention("z-up-flu"), FrameConvention())
+    fused = mocap.position.copy()
+    settings = GateSettings(FrameConvention(), True, True)
+    gates = {g.name: g for g in judge(view(mocap, level, fused, landed=True), GUARD, settings)}
+    assert gates["frame"].state == "FAIL" and gates["estimate"].state == "pass"
+    assert "1.00 m above the mocap's floor" in gates["frame"].text.replace("-1.00", "1.00")
+    assert gates["frame"].text.endswith("fix: --mocap-frame z-up-flu")
+    raised = seen_as((1.5, 1.0, -0.8), level, FrameConvention(), FrameConvention())
+    plane = {g.name: g for g in judge(view(raised, level, raised.position, landed=True), GUARD,
+                                      settings)}  # fmt: skip
+    assert plane["frame"].state == "FAIL" and "ground plane" in plane["frame"].text
