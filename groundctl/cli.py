@@ -442,7 +442,7 @@ def _tune(args: argparse.Namespace) -> int:
 
     from groundctl.control import stability
     from groundctl.control.filters import VelocityFilter
-    from groundctl.control.tune import scale_text, tune
+    from groundctl.control.tune import DELAY_UNCERTAINTY, UNCERTAINTY_FLOOR, scale_text, tune
     from groundctl.mission.schema import MissionError, load_mission
     from groundctl.mission.vehicle_model import load_vehicle_model
     from groundctl.mission.writer import with_gains
@@ -466,9 +466,12 @@ def _tune(args: argparse.Namespace) -> int:
     start = (0.0, 0.0, 0.0)
     trajectory, window = mission.trajectory(start), mission.tracking_window()
     print(f"{mission.name} on {vehicle.source}: {vehicle.attitude_loop.describe()}")
+    spread = max(UNCERTAINTY_FLOOR, vehicle.fit_error if math.isfinite(vehicle.fit_error) else 0)
     print(f"margins needed {stability.MIN_PHASE_MARGIN_DEG:g}° / "
-          f"{stability.MIN_GAIN_MARGIN_DB:g} dB (horizontal; vertical); tracking predicted "
-          f"over t = {window[0]:.1f}..{window[1]:.1f} s through the same loop model")  # fmt: skip
+          f"{stability.MIN_GAIN_MARGIN_DB:g} dB (horizontal; vertical), on the loop and with "
+          f"its gain ±{spread:.0%}, its ω_n −{spread:.0%} with {DELAY_UNCERTAINTY * 1e3:.0f} "
+          f"ms more delay (the identification's fit error); tracking predicted over t = "
+          f"{window[0]:.1f}..{window[1]:.1f} s through the same loop model")  # fmt: skip
     rows, gains = [], {}
     for name in args.controllers or [mission.controller]:
         spec = CONTROLLERS[name]
@@ -482,7 +485,8 @@ def _tune(args: argparse.Namespace) -> int:
         say = (
             (lambda text: print(f"  {text}", file=sys.stderr, flush=True)) if args.verbose else None
         )
-        tuned = tune(name, mission.config_for(name), plant, trajectory, window, say)
+        tuned = tune(name, mission.config_for(name), plant, trajectory, window, say,
+                     vehicle.fit_error)  # fmt: skip
         before = tuned.before_prediction.rmse if tuned.before_prediction else math.nan
         if tuned.best is None:
             rows.append((name, _margins(tuned.before), "none of its family meets them", "",

@@ -165,7 +165,14 @@ class TruthStats:
 class GroundTruthMocap:
     """HIL_STATE_QUATERNION from PX4 → smoothed NED pose → the NatNet server."""
 
-    def __init__(self, truth_port: int, system_id: int, server: NatNetServer) -> None:
+    def __init__(
+        self,
+        truth_port: int,
+        system_id: int,
+        server: NatNetServer,
+        stand: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
+        """``stand``: where (N, E m) in the mocap's world the vehicle stands at start."""
         from pymavlink import mavutil
 
         self.connection = mavutil.mavlink_connection(
@@ -174,6 +181,7 @@ class GroundTruthMocap:
         self.truth_port = truth_port
         self.system_id = system_id
         self.server = server
+        self.stand = np.array([stand[0], stand[1], 0.0])
         self.filter = QuantisedPositionFilter()
         self.stats = TruthStats()
         self.running = False
@@ -235,7 +243,7 @@ class GroundTruthMocap:
                 self.stats.malformed += 1
                 continue
             smooth = self.filter.update(now, position, velocity)
-            self.server.publish(smooth, q / norm, now)
+            self.server.publish(smooth + self.stand, q / norm, now)
             self.stats.samples += 1
             self._arrivals = [t for t in self._arrivals if now - t <= 1.0] + [now]
             if len(self._arrivals) > 2:
@@ -260,6 +268,17 @@ def lab_parameters(
     params.update(SIH_IMU)
     params.update(extra or {})
     return params
+
+
+def _pair(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        north, east = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N,E in metres, got {text!r}") from None
+    if not (math.isfinite(north) and math.isfinite(east) and abs(north) < 100 and abs(east) < 100):
+        raise argparse.ArgumentTypeError(f"{text!r}: a lab is not that big (|N|, |E| < 100 m)")
+    return north, east
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -303,6 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     links = parser.add_argument_group("mocap link")
     add_mocap_arguments(parser, links)
+    links.add_argument(
+        "--stand-at", type=_pair, default=(0.0, 0.0), metavar="N,E",
+        help="where the vehicle stands in the mocap's world, m (default: its origin)",
+    )  # fmt: skip
     parser.add_argument("--seed", type=SEED, default=0, help="mocap noise seed")
     parser.add_argument("--duration", type=POSITIVE, metavar="S", help="stop after S seconds")
     return parser
@@ -337,7 +360,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.attach:
             sitl.start()
         server = NatNetServer(options)
-        truth = GroundTruthMocap(sitl.truth_port, sitl.system_id, server)
+        truth = GroundTruthMocap(sitl.truth_port, sitl.system_id, server, args.stand_at)
         truth.start()
         server.start()
     except (ConfigError, ConnectionError, OSError) as err:

@@ -13,6 +13,8 @@ leaves the velocity loop).
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -27,10 +29,32 @@ FEEDBACK_SCALES = (2.0, 1.5, 1.25, 1.0, 0.85, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)
 """Feedback bandwidth × s tried, fastest first."""
 OBSERVER_SCALES = (1.5, 1.0, 0.7, 0.5, 0.35, 0.25)
 """Observer bandwidth × o tried."""
-RESERVE = (2.0, 0.5)
-"""° of phase and dB of gain kept beyond the margins: the flight checks again on the
-pose stream it measures, whose rate and latency move them (about 1° per 4 ms of latency
-on PX4 SITL's loop; a set tuned to the edge was refused at 9 ms against the 5 assumed)."""
+UNCERTAINTY_FLOOR = 0.1
+"""The least relative uncertainty of an identified loop's gain and natural frequency."""
+DELAY_UNCERTAINTY = 0.01
+"""s more delay than identified a set must bear (and the pose stream's latency varies)."""
+
+
+def uncertain_plants(plant: Plant, uncertainty: float) -> list[Plant]:
+    """``plant`` and the corners of its identification's uncertainty (relative,
+    ``uncertainty``, at least :data:`UNCERTAINTY_FLOOR`): the loop's gain higher, its
+    natural frequency lower with more delay, its gain lower — the order in which they
+    most often bind."""
+    e = max(UNCERTAINTY_FLOOR, uncertainty if math.isfinite(uncertainty) else 0.0)
+    loop = plant.loop
+    corners = [
+        dataclasses.replace(loop, gain=loop.gain * (1 + e)),
+        dataclasses.replace(
+            loop,
+            natural_frequency=loop.natural_frequency * (1 - e),
+            time_constant=loop.time_constant * (1 + e),
+            delay=loop.delay + DELAY_UNCERTAINTY,
+        ),
+        dataclasses.replace(loop, gain=loop.gain * (1 - e)),
+    ]
+    return [plant, *(dataclasses.replace(plant, loop=c) for c in corners)]
+
+
 POSITION_SCALES = (2.0, 1.5, 1.25, 1.1)
 """The horizontal position gain × p tried on the best sets found: on a loop whose lag
 limits the velocity loop, a stiffer position loop may still keep the margins."""
@@ -63,24 +87,27 @@ class Tuned:
 
 
 def meets(
-    name: str, config: Any, plant: Plant, axes: tuple[str, ...] = AXES
+    name: str, config: Any, plants: Plant | list[Plant], axes: tuple[str, ...] = AXES
 ) -> StabilityReport | None:
-    """:func:`check`'s report if ``config`` is valid and meets the margins with
-    :data:`RESERVE` in hand on ``axes``; None at the first axis that misses (the vertical
+    """:func:`check`'s report on the first of ``plants`` if ``config`` is valid and meets
+    the margins on ``axes`` on every one of them (the nominal plant and the corners of its
+    uncertainty, :func:`uncertain_plants`); None at the first that misses (the vertical
     first: its fast crossover is judged on the short record, the horizontal's slow one
     often needs the long record too)."""
+    plants = plants if isinstance(plants, list) else [plants]
     measured = {}
     for axis in sorted(axes, key=lambda a: a != "vertical"):
-        try:
-            report = check(name, config, plant, [axis])
-        except ConfigError:  # not valid, or cannot run at this rate
-            return None
-        phase, gain = RESERVE
-        need = (report.min_phase_margin_deg + phase, report.min_gain_margin_db + gain)
-        if not all(a.meets(*need) for a in report.axes):
-            return None
-        measured[axis] = report.axes[0]
-    return StabilityReport(name, plant.loop, tuple(measured[a] for a in AXES if a in measured))
+        for k, plant in enumerate(plants):
+            try:
+                report = check(name, config, plant, [axis])
+            except ConfigError:  # not valid, or cannot run at this rate
+                return None
+            if not report.ok:
+                return None
+            if k == 0:
+                measured[axis] = report.axes[0]
+    nominal = plants[0]
+    return StabilityReport(name, nominal.loop, tuple(measured[a] for a in AXES if a in measured))
 
 
 Scale = tuple[float, float, float, float]
@@ -115,18 +142,20 @@ def tune(
     trajectory: Trajectory,
     window: tuple[float, float],
     progress: Callable[[str], None] | None = None,
+    uncertainty: float = 0.0,
 ) -> Tuned:
     """The gain set of ``name``'s family from ``config`` that meets the margins on
-    ``plant`` with the smallest predicted RMSE on ``trajectory`` over ``window``: per
-    axis where the family's gains are (the vertical first, then the horizontal with it),
-    else one scale for all."""
+    ``plant`` and on the corners of its identification's relative ``uncertainty``
+    (:func:`uncertain_plants`) with the smallest RMSE predicted on ``plant`` along
+    ``trajectory`` over ``window``: per axis where the family's gains are (the vertical
+    first, then the horizontal with it), else one scale for all."""
     say = progress or (lambda _text: None)
     try:
         before: StabilityReport | None = check(name, config, plant)
         before_prediction: Prediction | None = predict(name, config, plant, trajectory, window)
     except ConfigError:
         before, before_prediction = None, None
-    search = _Search(name, config, plant, trajectory, window, say)
+    search = _Search(name, config, plant, trajectory, window, say, uncertainty)
     bases: list[dict[str, Any]] = [{}]
     if getattr(config, "observer_input", None) == "commanded":
         bases.append({"observer_input": "realised"})
@@ -158,10 +187,12 @@ class _Search:
         trajectory: Trajectory,
         window: tuple[float, float],
         say: Callable[[str], None],
+        uncertainty: float,
     ) -> None:
         self.name, self.config, self.plant, self.trajectory, self.window, self.say = (
             name, config, plant, trajectory, window, say
         )  # fmt: skip
+        self.plants = uncertain_plants(plant, uncertainty)
         self.checks = 0
 
     def _config(self, base: dict[str, Any], scale: Scale) -> tuple[dict[str, Any], Any] | None:
@@ -184,7 +215,7 @@ class _Search:
             middle = (low + high) // 2
             made = self._config(base, scale_at(FEEDBACK_SCALES[middle]))
             self.checks += 1
-            report = None if made is None else meets(self.name, made[1], self.plant, axes)
+            report = None if made is None else meets(self.name, made[1], self.plants, axes)
             if report is None:
                 low = middle + 1
             else:
@@ -195,7 +226,7 @@ class _Search:
         self, scale: Scale, made: tuple[dict[str, Any], Any], axes: tuple[str, ...] = AXES
     ) -> Candidate | None:
         """The set measured on ``axes`` again as a whole, and flown through the model."""
-        report = meets(self.name, made[1], self.plant, axes)
+        report = meets(self.name, made[1], self.plants, axes)
         self.checks += 1
         if report is None:
             return None
@@ -258,7 +289,7 @@ class _Search:
                 self.checks += 1
                 if (
                     attempt is None
-                    or meets(self.name, attempt[1], self.plant, ("horizontal",)) is None
+                    or meets(self.name, attempt[1], self.plants, ("horizontal",)) is None
                 ):
                     low = middle + 1
                 else:

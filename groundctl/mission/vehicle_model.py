@@ -32,6 +32,9 @@ class VehicleModel:
     """Normalised thrust that hovers the vehicle (PX4's MPC_THR_HOVER)."""
     attitude_loop: AttitudeLoopModel | None = None
     source: str = ""
+    fit_error: float = math.nan
+    """The attitude loop's fit error (``[identification] tilt_fit_error``): how far the
+    measured response strays from the model, relative."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.hover_thrust) and 0.05 <= self.hover_thrust <= 0.95):
@@ -68,8 +71,10 @@ def load_vehicle_model(path: str | Path) -> VehicleModel:
             loop = AttitudeLoopModel(**values)
         except ConfigError as err:
             raise reader.fail(str(err), "", "attitude_loop") from None
+    fit = data.get("identification", {}).get("tilt_fit_error")
+    fit_error = float(fit) if isinstance(fit, int | float) and math.isfinite(fit) else math.nan
     try:
-        return VehicleModel(str(model.get("name", p.stem)), hover, loop, str(p))
+        return VehicleModel(str(model.get("name", p.stem)), hover, loop, str(p), fit_error)
     except ConfigError as err:
         raise reader.fail(str(err), "hover_thrust", "model") from None
 

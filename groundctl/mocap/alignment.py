@@ -94,10 +94,16 @@ class Delay:
 
 
 def delay(
-    mocap_times: Vec, mocap_tilts: Vec, vehicle_times: Vec, vehicle_tilts: Vec, most: float = 0.3
+    mocap_times: Vec,
+    mocap_tilts: Vec,
+    vehicle_times: Vec,
+    vehicle_tilts: Vec,
+    most: float = 0.3,
+    min_swing: float = MIN_TILT_SWING,
 ) -> Delay | None:
-    """The lag of the mocap's tilt (on its arrival times) behind the vehicle's (on its
-    own clock, mapped onto ours), within ``most`` s; None without motion enough."""
+    """The lag of the mocap's tilt (deg, on its arrival times) behind the vehicle's (on
+    its own clock, mapped onto ours), within ``most`` s; None without ``min_swing`` deg of
+    motion."""
     start = max(mocap_times[0], vehicle_times[0]) + most
     end = min(mocap_times[-1], vehicle_times[-1]) - most
     if end - start < 2.0:
@@ -105,7 +111,7 @@ def delay(
     grid = np.arange(start, end, RESAMPLE)
     seen = np.interp(grid, mocap_times, mocap_tilts)
     swing = float(seen.max() - seen.min())
-    if swing < MIN_TILT_SWING:
+    if swing < min_swing:
         return None
     seen = seen - seen.mean()
     steps = round(most / RESAMPLE)

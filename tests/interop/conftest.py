@@ -57,7 +57,7 @@ class Lab:
         return (result.stdout + result.stderr).decode(errors="replace")
 
 
-def start_lab(folder: Path, ekf: str = "vision") -> Lab:
+def start_lab(folder: Path, ekf: str = "vision", extra: tuple[str, ...] = ()) -> Lab:
     instance = next(_instances)
     command, data = free_udp_ports(2)
     log = folder / f"px4-lab-{instance}.log"
@@ -65,6 +65,7 @@ def start_lab(folder: Path, ekf: str = "vision") -> Lab:
         sys.executable, "-m", "sim_bridge.cli", "px4-lab", "--rootfs", ROOTFS,
         "--instance", str(instance), "--mocap", f"natnet://127.0.0.1:{command}",
         "--mocap-data-port", str(data), "--ekf", ekf, "--px4-log", str(folder / "px4.log"),
+        *extra,
     ]  # fmt: skip
     with log.open("wb") as out:
         process = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT)

@@ -235,3 +235,96 @@ def test_lab_params_sets_a_px4_up_for_a_mocap_lab(gps_lab):
         shown = gps_lab.px4("param", "show", p.name)
         value = float(re.search(rf"{p.name} \[\d+,\d+\] : ([-\d.]+)", shown).group(1))
         assert value == pytest.approx(p.value), shown
+
+
+def test_a_flight_leaves_px4s_log_in_its_folder_on_its_clock(lab, tmp_path):
+    """PX4's ULog of the flight is downloaded into its folder, pyulog reads it, and
+    px4.csv puts PX4's attitude estimate on ticks.csv's clock: the mocap's roll and pitch
+    (at their exposure, arrival less the latency NatNet reports) line up with PX4's within
+    10 ms."""
+    from pyulog import ULog
+
+    from groundctl.logs.px4_log import read_px4
+    from groundctl.logs.writer import read_ticks
+    from groundctl.mocap.alignment import delay
+
+    flight = fly(lab, tmp_path, "cfo-mcpcc", "circle, PX4's log")
+    assert flight.completed, flight.output[-3000:]
+    (folder,) = [p for p in (tmp_path / "logs").iterdir() if p.is_dir()]
+    names = {d.name for d in ULog(str(folder / "px4.ulg")).data_list}
+    assert {"vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_local_position"} <= names
+    ticks = {k: np.asarray(v) for k, v in read_ticks(folder).items()}
+    px4 = read_px4(folder / "px4.csv")
+    flown = (ticks["guard_tripped"] < 0.5) & np.isfinite(ticks["pose_latency"])
+    exposed = (ticks["pose_arrival"] - ticks["pose_latency"])[flown]
+    for angle in ("roll", "pitch"):
+        lag = delay(exposed, np.degrees(ticks[angle][flown]), px4["time"],
+                    np.degrees(px4[angle]), most=0.1, min_swing=1.0)  # fmt: skip
+        assert lag is not None and lag.correlation > 0.9, angle
+        assert abs(lag.seconds) <= 0.010, f"{angle}: {lag}"
+    assert "PX4 log" in (folder / "events.log").read_text()
+
+
+def test_an_origin_set_again_by_another_program_is_refused_before_arming(lab, tmp_path):
+    """A second MAVLink client keeps setting the global origin at the field's altitude, as
+    a MAVROS node or a second station does: PX4's local position jumps ~489 m; the
+    estimate gate refuses the flight, names the cause, and nothing is armed."""
+    import threading
+
+    from pymavlink import mavutil
+
+    other = mavutil.mavlink_connection("udpin:127.0.0.1:14550", source_system=251,
+                                       source_component=190, dialect="common")  # fmt: skip
+    assert other.wait_heartbeat(timeout=30) is not None
+    stop = threading.Event()
+
+    def keep_setting() -> None:
+        while not stop.wait(0.5):
+            other.mav.set_gps_global_origin_send(lab.instance + 1, 473977420, 85455940, 488000)
+
+    threading.Thread(target=keep_setting, daemon=True).start()
+    try:
+        flight = fly(lab, tmp_path, "cfo-mcpcc", "circle, origin set again by another program",
+                     "SET_GPS_GLOBAL_ORIGIN at 488 m from a second client")  # fmt: skip
+    finally:
+        stop.set()
+        other.close()
+    RESULTS.remove(flight)
+    assert flight.returncode == 2, flight.output[-3000:]
+    assert "refused before arming, nothing armed" in flight.output
+    assert re.search(r"gate estimate: FAIL .*global origin moved", flight.output), flight.output[
+        -3000:
+    ]
+    assert "arm: " not in flight.output
+
+
+@pytest.mark.parametrize(
+    ("extra", "found"),
+    [(("--mocap-up", "z", "--stand-at", "1.5,1"), "--mocap-frame z-up-flu"),
+     (("--mocap-yaw", "90"), "--mocap-yaw 9")],
+    ids=["z-up", "yaw-90"],
+)  # fmt: skip
+def test_lab_check_finds_the_mocaps_frame_on_px4(tmp_path, extra, found):
+    """lab-check on PX4 SITL, the vehicle on the ground: a Motive streaming Z up (the
+    vehicle away from the mocap's origin: on the floor only one frame puts it), and a mocap
+    world turned 90° from north (PX4's magnetometer; SIH's field declines ~3°). It never
+    arms."""
+    from tests.interop.conftest import start_lab, stop_lab
+
+    lab = start_lab(tmp_path, extra=extra)
+    try:
+        result = subprocess.run(
+            [sys.executable, "-m", "groundctl.cli", "lab-check", "--connect", lab.connect,
+             "--mocap", lab.mocap, "--still", "5", "--turn", "0"],
+            cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
+        )  # fmt: skip
+    finally:
+        stop_lab(lab)
+    out = result.stdout
+    assert result.returncode == 1, out + result.stderr[-2000:]
+    fly_with = re.search(r"fly with: groundctl fly MISSION (.*) \.\.\.", out)
+    assert fly_with is not None and found in fly_with.group(1), out
+    if "yaw" in found:
+        yaw = int(re.search(r"--mocap-yaw (-?\d+)", fly_with.group(1)).group(1))
+        assert abs(yaw - 90) <= 10, out
+    assert "Armed" not in (tmp_path / "px4.log").read_text(errors="replace")
