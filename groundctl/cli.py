@@ -442,7 +442,13 @@ def _tune(args: argparse.Namespace) -> int:
 
     from groundctl.control import stability
     from groundctl.control.filters import VelocityFilter
-    from groundctl.control.tune import DELAY_UNCERTAINTY, UNCERTAINTY_FLOOR, scale_text, tune
+    from groundctl.control.tune import (
+        DELAY_UNCERTAINTY,
+        LATENCY_UNCERTAINTY,
+        UNCERTAINTY_FLOOR,
+        scale_text,
+        tune,
+    )
     from groundctl.mission.schema import MissionError, load_mission
     from groundctl.mission.vehicle_model import load_vehicle_model
     from groundctl.mission.writer import with_gains
@@ -470,7 +476,8 @@ def _tune(args: argparse.Namespace) -> int:
     print(f"margins needed {stability.MIN_PHASE_MARGIN_DEG:g}° / "
           f"{stability.MIN_GAIN_MARGIN_DB:g} dB (horizontal; vertical), on the loop and with "
           f"its gain ±{spread:.0%}, its ω_n −{spread:.0%} with {DELAY_UNCERTAINTY * 1e3:.0f} "
-          f"ms more delay (the identification's fit error); tracking predicted over t = "
+          f"ms more delay and the poses {LATENCY_UNCERTAINTY * 1e3:.0f} ms later (the "
+          f"identification's fit error, the stream); tracking predicted over t = "
           f"{window[0]:.1f}..{window[1]:.1f} s through the same loop model")  # fmt: skip
     rows, gains = [], {}
     for name in args.controllers or [mission.controller]:

@@ -32,27 +32,33 @@ OBSERVER_SCALES = (1.5, 1.0, 0.7, 0.5, 0.35, 0.25)
 UNCERTAINTY_FLOOR = 0.1
 """The least relative uncertainty of an identified loop's gain and natural frequency."""
 DELAY_UNCERTAINTY = 0.01
-"""s more delay than identified a set must bear (and the pose stream's latency varies)."""
+"""s more delay than identified, in the attitude and the thrust loop, a set must bear."""
+LATENCY_UNCERTAINTY = 0.005
+"""s more pose latency than assumed, with it: a loaded machine's NatNet stream measured
+12 ms late where 5 were assumed, and the flight checks again on what it measures."""
 
 
 def uncertain_plants(plant: Plant, uncertainty: float) -> list[Plant]:
     """``plant`` and the corners of its identification's uncertainty (relative,
-    ``uncertainty``, at least :data:`UNCERTAINTY_FLOOR`): the loop's gain higher, its
-    natural frequency lower with more delay, its gain lower — the order in which they
-    most often bind."""
+    ``uncertainty``, at least :data:`UNCERTAINTY_FLOOR`): the loop's gain higher; its
+    natural frequency lower with more delay in both loops and a later pose stream; its
+    gain lower — the order in which they most often bind."""
     e = max(UNCERTAINTY_FLOOR, uncertainty if math.isfinite(uncertainty) else 0.0)
-    loop = plant.loop
-    corners = [
-        dataclasses.replace(loop, gain=loop.gain * (1 + e)),
-        dataclasses.replace(
-            loop,
-            natural_frequency=loop.natural_frequency * (1 - e),
-            time_constant=loop.time_constant * (1 + e),
-            delay=loop.delay + DELAY_UNCERTAINTY,
-        ),
-        dataclasses.replace(loop, gain=loop.gain * (1 - e)),
+    loop, path = plant.loop, plant.path
+    slower = dataclasses.replace(
+        loop,
+        natural_frequency=loop.natural_frequency * (1 - e),
+        time_constant=loop.time_constant * (1 + e),
+        delay=loop.delay + DELAY_UNCERTAINTY,
+        thrust_delay=loop.thrust_delay + DELAY_UNCERTAINTY,
+    )
+    later = dataclasses.replace(path, pose_latency=path.pose_latency + LATENCY_UNCERTAINTY)
+    return [
+        plant,
+        dataclasses.replace(plant, loop=dataclasses.replace(loop, gain=loop.gain * (1 + e))),
+        dataclasses.replace(plant, loop=slower, path=later),
+        dataclasses.replace(plant, loop=dataclasses.replace(loop, gain=loop.gain * (1 - e))),
     ]
-    return [plant, *(dataclasses.replace(plant, loop=c) for c in corners)]
 
 
 POSITION_SCALES = (2.0, 1.5, 1.25, 1.1)
