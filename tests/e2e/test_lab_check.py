@@ -43,28 +43,28 @@ def lab_check(
     return result.returncode, result.stdout, watch
 
 
-@pytest.mark.parametrize(("world", "body", "latency"), [(90, 0, 45), (0, 30, 5)])
 def test_lab_check_finds_the_turns_and_the_delay_with_the_vehicle_turned_by_hand(
-    start_bridge: Any, tmp_path: Path, world: int, body: int, latency: int
+    start_bridge: Any, tmp_path: Path
 ) -> None:
+    """The mocap world turned 90° from north, the rigid body 30° on the vehicle, frames
+    45 ms late: on the ground the magnetometer sees the two turns together (60°), the turn
+    by hand tells them apart."""
+    world, body, latency = 90, 30, 45
     code, out, watch = lab_check(
         start_bridge, tmp_path,
         ("--mocap-yaw", str(world), "--mocap-body-yaw", str(body), "--mocap-latency",
-         str(latency), "--hand", "14"),
-        "--still", "3", "--turn", "32",
+         str(latency), "--hand", "10"),
+        "--still", "2", "--turn", "27",
     )  # fmt: skip
     assert code == 1, out  # something to fix: the frame, and EKF2 (sim-bridge's EV_CTRL 0)
     assert not watch.armed and not any(t.startswith("Armed") for t in watch.texts)
+    assert re.search(r"heading: the mocap's north is \+60° from the magnetometer's", out), out
     found = re.search(r"the mocap shows a motion (\d+) ms after PX4's own attitude", out)
     assert found is not None, out
     assert abs(int(found.group(1)) - (latency + TRANSPORT * 1e3)) <= 10, out
     yaw = re.search(r"body alignment: .*yaw ([+-][\d.]+)° on the vehicle", out)
     assert yaw is not None and abs(float(yaw.group(1)) - body) < 3.0, out
-    fly_with = re.search(r"fly with: groundctl fly MISSION (.*) \.\.\.", out)
-    assert fly_with is not None, out
-    expected = [f"--mocap-yaw {world}"] if world else []
-    expected += [f"--mocap-body-yaw {body}"] if body else []
-    assert fly_with.group(1).split(" --") == " ".join(expected).split(" --"), out
+    assert f"fly with: groundctl fly MISSION --mocap-yaw {world} --mocap-body-yaw {body} ..." in out
     assert "param set EKF2_EV_CTRL 15" in out
     delay = re.search(r"EKF2_EV_DELAY: (\d+) ms", out)
     assert delay is not None and int(delay.group(1)) >= int(found.group(1))

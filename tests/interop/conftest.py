@@ -226,4 +226,5 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         "and landed; a flight refused before arming, or taken over by another station as "
         "its test means, is not counted as lost.\n\n"
     )
-    (ROOT / "docs" / "interop.md").write_text(header + table + "\n", encoding="utf-8")
+    if os.environ.get("INTEROP_DOCS", "1") != "0":  # 0: a part of the suite, not the page
+        (ROOT / "docs" / "interop.md").write_text(header + table + "\n", encoding="utf-8")

@@ -328,3 +328,37 @@ def test_lab_check_finds_the_mocaps_frame_on_px4(tmp_path, extra, found):
         yaw = int(re.search(r"--mocap-yaw (-?\d+)", fly_with.group(1)).group(1))
         assert abs(yaw - 90) <= 10, out
     assert "Armed" not in (tmp_path / "px4.log").read_text(errors="replace")
+
+
+SOFT = ("--param", "MC_ROLL_P=2", "--param", "MC_PITCH_P=2", "--param", "SIH_MASS=1.4")
+"""A softer vehicle than SIH's: attitude P 2 instead of 6.5, 1.4 kg instead of 1."""
+
+
+@pytest.mark.parametrize(
+    ("vehicle", "extra"), [("px4-sih.toml", ()), ("px4-sih-soft.toml", SOFT)], ids=["sih", "soft"]
+)
+def test_a_tuned_mission_keeps_the_margins_and_flies_the_circle_within_35_mm(
+    tmp_path, vehicle, extra
+):
+    """groundctl tune on the identified vehicle (missions/vehicles: PX4 SITL's SIH, and the
+    softer one identified by groundctl identify on px4-lab with those parameters) writes
+    a mission whose gains keep 30° / 6 dB; it flies the circle on that PX4 at ≤ 0.035 m."""
+    from tests.interop.conftest import start_lab, stop_lab
+
+    model = ROOT / "missions" / "vehicles" / vehicle
+    tuned = tmp_path / "tuned.toml"
+    result = subprocess.run(
+        [sys.executable, "-m", "groundctl.cli", "tune", str(ROOT / "missions" / "circle.toml"),
+         "--model", str(model), "--write", str(tuned)],
+        cwd=ROOT, capture_output=True, text=True, timeout=1200, check=False,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr[-2000:]
+    lab = start_lab(tmp_path, extra=extra)
+    try:
+        flight = fly(lab, tmp_path, "cfo-mcpcc", f"circle, tuned for {vehicle}",
+                     mission=tuned, model=None)  # fmt: skip
+    finally:
+        stop_lab(lab)
+    assert flight.completed, flight.output[-3000:]
+    assert "meets the margins" in flight.output  # the flight's own check, on its stream
+    assert flight.rmse <= 0.035, flight.rmse
