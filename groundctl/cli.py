@@ -537,7 +537,8 @@ def _lab_check(args: argparse.Namespace) -> int:
 
     try:
         return asyncio.run(lab_check(args.connect, args.mocap, mocap_frame(args), args.still,
-                                     args.turn, args.declination, say, args.timeout))  # fmt: skip
+                                     args.turn, args.declination, say, args.timeout,
+                                     not args.no_forward))  # fmt: skip
     except (ConnectionError, OSError) as err:
         print(f"groundctl: {err}", file=sys.stderr)
         return 2
@@ -890,6 +891,11 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument("--declination", type=_degrees, default=0.0, metavar="DEG",
                      help="the lab's magnetic declination, east positive (default 0)")  # fmt: skip
     lab.add_argument("--timeout", type=_seconds, default=60.0, metavar="S")
+    lab.add_argument(
+        "--no-forward", action="store_true",
+        help="another program forwards the mocap to the vehicle (lab-check beside a flight "
+        "on a second link): only listen",
+    )  # fmt: skip
     lab.set_defaults(run=_lab_check)
 
     tune = commands.add_parser(

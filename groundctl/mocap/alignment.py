@@ -28,8 +28,9 @@ from groundctl.control.types import Vec
 
 RESAMPLE = 0.001
 """s between the points the tilt is resampled on."""
-MIN_TILT_SWING = 5.0
-"""deg of tilt motion needed before a delay is measured."""
+MIN_TILT_SWING = 3.0
+"""deg of tilt motion needed before a delay is measured (a hand's turn gives 20, a hover
+under groundctl identify's excitation 4–6)."""
 PAIR_MIN_ANGLE = 5.0
 """deg a rotation between two instants must reach to count for the body alignment."""
 

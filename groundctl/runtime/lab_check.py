@@ -240,6 +240,7 @@ async def lab_check(
     declination: float,
     say: Callable[[str], None],
     timeout: float = 60.0,
+    forward: bool = True,
 ) -> int:
     """Run the check; 0 when nothing needs changing, 1 when something does."""
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -247,7 +248,7 @@ async def lab_check(
     from groundctl.runtime.session import vehicle_session
 
     async with vehicle_session(connect_url, mocap_url, "mocap", lambda _t: None, timeout,
-                               frame) as session:  # fmt: skip
+                               frame, forward) as session:  # fmt: skip
         await TelemetryAsync(session.system).set_rate_imu(50.0)
         say(f"on the ground, still, for {still:g} s (leave it where it stands)")
         rec = Recording()

@@ -166,12 +166,14 @@ async def vehicle_session(
     say: Callable[[str], None],
     timeout: float = 60.0,
     frame: FrameConvention | None = None,
+    forward: bool = True,
 ) -> AsyncIterator[VehicleSession]:
     """Open mocap (if ``mocap_url``), connect, subscribe telemetry and forward mocap to
     the vehicle (50 Hz); the pose source is mocap or, with ``position_source``
     "telemetry", the vehicle's own estimate (fused from the forwarded mocap in a lab, from
     its GPS without mocap); ``frame``: how the mocap's poses become NED (default: Motive's
-    Y up). Everything is stopped again on the way out."""
+    Y up); ``forward`` False: another program forwards the mocap (and sets the origin).
+    Everything is stopped again on the way out."""
     if position_source == "mocap" and mocap_url is None:
         raise ConnectionError("mocap is the pose source, but no mocap URL was given")
     mocap: MocapSource | None = None
@@ -185,7 +187,7 @@ async def vehicle_session(
             link.start()
             await link.stream_attitude()
             forwarder = None
-            if mocap is not None:
+            if mocap is not None and forward:
                 # The origin before any vision: an EKF2 that has started on vision heights
                 # shifts its local frame by the origin's altitude when told it afterwards.
                 await _set_origin(link, timeout)

@@ -362,3 +362,40 @@ def test_a_tuned_mission_keeps_the_margins_and_flies_the_circle_within_35_mm(
     assert flight.completed, flight.output[-3000:]
     assert "meets the margins" in flight.output  # the flight's own check, on its stream
     assert flight.rmse <= 0.035, flight.rmse
+
+
+def test_lab_check_measures_the_mocaps_delay_on_px4(tmp_path):
+    """PX4 SITL cannot be picked up and turned: lab-check listens on PX4's second link
+    (``--no-forward``) while groundctl identify hovers the vehicle with its roll and pitch
+    excitation, the mocap 45 ms late (px4-lab --mocap-latency 45, the default 5 + 40). The
+    delay it measures from the motion is that, within 10 ms; it never arms."""
+    from tests.interop.conftest import start_lab, stop_lab
+
+    lab = start_lab(tmp_path, extra=("--mocap-latency", "45"))
+    try:
+        identify = subprocess.Popen(
+            [sys.executable, "-m", "groundctl.cli", "identify", "--connect", lab.connect,
+             "--mocap", lab.mocap, "--out", str(tmp_path / "v.toml"), "--log-dir",
+             str(tmp_path / "logs")],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        assert identify.stdout is not None
+        lines = []
+        for line in identify.stdout:  # until it flies its excitation
+            lines.append(line)
+            if "offboard → mission" in line:
+                break
+        result = subprocess.run(
+            [sys.executable, "-m", "groundctl.cli", "lab-check", "--connect",
+             "udpin://127.0.0.1:14550", "--mocap", lab.mocap, "--no-forward", "--still", "1",
+             "--turn", "40"],
+            cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
+        )  # fmt: skip
+        rest, _ = identify.communicate(timeout=600)
+    finally:
+        stop_lab(lab)
+    out = result.stdout
+    assert identify.returncode == 0, "".join(lines) + rest[-3000:]
+    found = re.search(r"the mocap shows a motion (\d+) ms after PX4's own attitude", out)
+    assert found is not None, out + result.stderr[-2000:]
+    assert abs(int(found.group(1)) - 45) <= 10, out
