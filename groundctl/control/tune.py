@@ -22,7 +22,7 @@ from typing import Any
 
 from groundctl.control.prediction import Prediction, Trajectory, predict
 from groundctl.control.registry import controller_spec, scaled_overrides, with_overrides
-from groundctl.control.stability import AXES, Plant, StabilityReport, check
+from groundctl.control.stability import AXES, AxisMargins, Plant, StabilityReport, check
 from groundctl.control.types import ConfigError
 
 FEEDBACK_SCALES = (2.0, 1.5, 1.25, 1.0, 0.85, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)
@@ -176,7 +176,7 @@ def tune(
         else:
             frontier = search.common(base)
         if frontier:
-            frontier += search.position(sorted(frontier, key=lambda c: c.prediction.rmse)[:3])
+            frontier += search.position(sorted(frontier, key=lambda c: c.prediction.rmse)[:2])
             best = min(frontier, key=lambda c: c.prediction.rmse)
             break
     return Tuned(name, before, before_prediction, best, tuple(frontier), search.checks)
@@ -200,6 +200,23 @@ class _Search:
         )  # fmt: skip
         self.plants = uncertain_plants(plant, uncertainty)
         self.checks = 0
+        self.measured: dict[tuple[str, str], AxisMargins | None] = {}
+        """(config, axis) → its margins on every plant, or None: each measured once."""
+
+    def _meets(self, config: Any, axes: tuple[str, ...]) -> StabilityReport | None:
+        """:func:`meets`, each axis of each config measured once in the search."""
+        found = {}
+        for axis in sorted(axes, key=lambda a: a != "vertical"):
+            key = (repr(config), axis)
+            if key not in self.measured:
+                report = meets(self.name, config, self.plants, (axis,))
+                self.measured[key] = None if report is None else report.axes[0]
+            margins = self.measured[key]
+            if margins is None:
+                return None
+            found[axis] = margins
+        return StabilityReport(self.name, self.plant.loop,
+                               tuple(found[a] for a in AXES if a in found))  # fmt: skip
 
     def _config(self, base: dict[str, Any], scale: Scale) -> tuple[dict[str, Any], Any] | None:
         """The overrides (``base``'s, then the scales') and the config they make."""
@@ -221,7 +238,7 @@ class _Search:
             middle = (low + high) // 2
             made = self._config(base, scale_at(FEEDBACK_SCALES[middle]))
             self.checks += 1
-            report = None if made is None else meets(self.name, made[1], self.plants, axes)
+            report = None if made is None else self._meets(made[1], axes)
             if report is None:
                 low = middle + 1
             else:
@@ -232,7 +249,7 @@ class _Search:
         self, scale: Scale, made: tuple[dict[str, Any], Any], axes: tuple[str, ...] = AXES
     ) -> Candidate | None:
         """The set measured on ``axes`` again as a whole, and flown through the model."""
-        report = meets(self.name, made[1], self.plants, axes)
+        report = self._meets(made[1], axes)
         self.checks += 1
         if report is None:
             return None
@@ -293,10 +310,7 @@ class _Search:
                 middle = (low + high) // 2
                 attempt = raised(POSITION_SCALES[middle])
                 self.checks += 1
-                if (
-                    attempt is None
-                    or meets(self.name, attempt[1], self.plants, ("horizontal",)) is None
-                ):
+                if attempt is None or self._meets(attempt[1], ("horizontal",)) is None:
                     low = middle + 1
                 else:
                     high, made = middle, attempt
