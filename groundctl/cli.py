@@ -495,8 +495,9 @@ def _tune(args: argparse.Namespace) -> int:
         tuned = tune(name, mission.config_for(name), plant, trajectory, window, say,
                      vehicle.fit_error)  # fmt: skip
         before = tuned.before_prediction.rmse if tuned.before_prediction else math.nan
+        kept = _margins(tuned.before) + ("" if tuned.before_robust else " (not on the corners)")
         if tuned.best is None:
-            rows.append((name, _margins(tuned.before), "none of its family meets them", "",
+            rows.append((name, kept, "none of its family meets them", "",
                          f"{before:.4f} → —"))  # fmt: skip
             continue
         best = tuned.best
@@ -507,7 +508,7 @@ def _tune(args: argparse.Namespace) -> int:
             f"{best.prediction.rmse:.4f} m"
         }
         predicted = f"{before:.4f} → {best.prediction.rmse:.4f}"
-        rows.append((name, _margins(tuned.before), _margins(best.report),
+        rows.append((name, kept, _margins(best.report),
                      scales, predicted))  # fmt: skip
     heads = ("controller", "margins before", "margins after", "scales of the mission's gains",
              "predicted RMSE m")  # fmt: skip

@@ -90,6 +90,8 @@ class Tuned:
     frontier: tuple[Candidate, ...]
     checks: int
     """Gain sets whose margins were measured."""
+    before_robust: bool = False
+    """The mission's own gains keep the margins on the uncertainty's corners too."""
 
 
 def meets(
@@ -179,7 +181,8 @@ def tune(
             frontier += search.position(sorted(frontier, key=lambda c: c.prediction.rmse)[:2])
             best = min(frontier, key=lambda c: c.prediction.rmse)
             break
-    return Tuned(name, before, before_prediction, best, tuple(frontier), search.checks)
+    robust = before is not None and search._meets(config, AXES) is not None
+    return Tuned(name, before, before_prediction, best, tuple(frontier), search.checks, robust)
 
 
 class _Search:
