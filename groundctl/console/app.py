@@ -162,6 +162,7 @@ def banner_of(view: RuntimeView, guard: GuardLimits) -> Banner:
         local_position_ok=t.local_position_ok,
         failsafe=flight.failsafe if flight is not None and flight.result is None else None,
         yielded=flight.yielded if flight is not None else None,
+        gates=flight.gates if flight is not None and flight.phase == "preflight" else (),
     )
     if not view.connected and view.connecting:
         return Banner("NOT READY", "connecting…", Level.WARN)

@@ -23,6 +23,7 @@ import numpy as np
 from groundctl.console.status import LoopStats
 from groundctl.control.rotations import euler_from_quat
 from groundctl.flight.core import Outcome, Phase, TickRow
+from groundctl.flight.gates import Gate
 from groundctl.link.vehicle import TelemetrySnapshot
 from groundctl.mission.schema import Disturbance, Mission
 from groundctl.mission.vehicle_model import VehicleModel
@@ -83,6 +84,8 @@ class FlightState:
     """The guard's reason while it brings the vehicle down."""
     yielded: str | None = None
     """Who took the vehicle, and when: groundctl sends nothing more but the kill."""
+    gates: tuple[tuple[str, str], ...] = ()
+    """The gates before arming, (name, state), while the flight judges them."""
     error: str | None = None
 
 
@@ -347,9 +350,15 @@ class ConsoleRuntime:
         self.controls = FlightControls()
         model, vehicle_file = known_vehicle(mission, FlightSetup(vehicle_model=self.vehicle_model))
 
+        def on_gates(gates: list[Gate]) -> None:
+            with self._lock:
+                state.gates = tuple((g.name, g.state) for g in gates)
+
         def on_phase(phase: Phase, outcome: Outcome) -> None:
             with self._lock:
                 state.phase = phase.value
+                if phase != Phase.PREFLIGHT:
+                    state.gates = ()
                 if phase == Phase.FAILSAFE:
                     state.failsafe = outcome.reason
                 elif phase == Phase.YIELDED:
@@ -359,7 +368,7 @@ class ConsoleRuntime:
             controller, self.position_source, apply_disturbances=self.sim_vehicle is not None,
             attitude_loop=vehicle_file.attitude_loop if vehicle_file is not None else None,
             receipts_port=self._sim_urls.receipts_port if self._sim is not None else None,
-            on_phase=on_phase,
+            on_phase=on_phase, on_gates=on_gates,
         ))  # fmt: skip
         try:
             result = await fly(

@@ -60,20 +60,33 @@ class VehicleStatus:
     """The guard's reason while it is bringing the vehicle down."""
     yielded: str | None = None
     """Who took the vehicle from groundctl's flight, while it is still armed."""
+    gates: tuple[tuple[str, str], ...] = ()
+    """A flight's gates before arming, (name, state), while it is judging them."""
+
+
+GATE_MARKS = {"pass": "✓", "FAIL": "✗", "n/a": "–", "skipped": "skipped"}
+"""How the banner shows each gate's state."""
 
 
 def flight_status(
     vehicle: VehicleStatus, mocap: tuple[Level, str] | None, pose_name: str = "mocap"
 ) -> Banner:
-    """The banner: COMM LOST, FAILSAFE and YIELDED first, then what the armed vehicle is
-    doing, then READY or NOT READY with every reason it will not arm (``mocap`` is the
-    pose source's verdict, ``pose_name`` what the operator calls that source)."""
+    """The banner: COMM LOST, then a flight's gates while it judges them, FAILSAFE and
+    YIELDED, then what the armed vehicle is doing, then READY or NOT READY with every
+    reason it will not arm (``mocap`` is the pose source's verdict, ``pose_name`` what the
+    operator calls that source)."""
     if not vehicle.connected:
         return Banner("NOT READY", "not connected: press c to connect", Level.WARN)
     if vehicle.heartbeat_age > HEARTBEAT_TIMEOUT:
         age = vehicle.heartbeat_age
         said = f"no heartbeat for {age:.1f} s" if math.isfinite(age) else "no heartbeat yet"
         return Banner("COMM LOST", said, Level.BAD)
+    if vehicle.gates and not vehicle.armed:
+        failing = [name for name, state in vehicle.gates if state == "FAIL"]
+        shown = "  ".join(f"{name} {GATE_MARKS.get(state, state)}" for name, state in vehicle.gates)
+        if failing:
+            return Banner("GATES", f"{shown} — waiting on {', '.join(failing)}", Level.BAD)
+        return Banner("GATES", f"{shown} — all passed, arming", Level.OK)
     if vehicle.armed:
         quiet = "groundctl sends nothing (k k still kills)"
         if vehicle.failsafe:  # the guard's cause first, and who took over after it

@@ -41,7 +41,7 @@ from groundctl.flight.core import (
     Phase,
     TickRow,
 )
-from groundctl.flight.gates import GATE_NAMES, GateSettings
+from groundctl.flight.gates import GATE_NAMES, Gate, GateSettings
 from groundctl.link.receipts import ReceiptListener
 from groundctl.link.ulog import download_flight_log
 from groundctl.link.vehicle import TELEMETRY_COLUMNS, CommandResult, TelemetrySnapshot, VehicleLink
@@ -193,6 +193,8 @@ class FlightOptions:
     """Gates not to refuse on (``--skip-gate NAME``), each said in events.log."""
     gate_wait: float = GATE_WAIT
     """s a failing gate may take to pass before the flight is refused."""
+    on_gates: Callable[[list[Gate]], None] | None = None
+    """Told of the gates' judgement on each look before arming (the console's banner)."""
     ulog: bool = True
     """Download PX4's own log of the flight into its folder once disarmed (``--no-ulog``)."""
 
@@ -273,6 +275,7 @@ class LiveFlight:
         self.tasks: set[asyncio.Future[Any]] = set()
         self.previous = (link.on_event, link.on_position, link.on_status)
         self.unsubscribe: Callable[[], None] = _nothing
+        self.told_gates: list[Gate] = []
 
     def _plan(self) -> FlightPlan:
         on_mocap = self.mode == "mocap"
@@ -413,6 +416,9 @@ class LiveFlight:
         )
         handoff = self.carry_out(acts)
         self.core.settle()
+        if self.opts.on_gates is not None and self.core.gates is not self.told_gates:
+            self.told_gates = self.core.gates
+            self.opts.on_gates(self.core.gates)
         self.stats = self.source.stats()
         row = acts.row
         if row is None:

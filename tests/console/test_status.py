@@ -159,3 +159,14 @@ def test_sim_panel_changes_are_mission_disturbances() -> None:
         disturbance({"wind": [30.0, 0.0, 0.0]})
     with pytest.raises(MissionError, match="fan level"):
         fan_level(4)
+
+
+def test_a_flight_judging_its_gates_shows_each_with_its_state() -> None:
+    gates = (("pose", "pass"), ("frame", "FAIL"), ("battery", "n/a"), ("estimate", "skipped"))
+    banner = flight_status(with_(gates=gates), GOOD_MOCAP)
+    assert banner.state == "GATES" and banner.level is Level.BAD
+    assert banner.detail == "pose ✓  frame ✗  battery –  estimate skipped — waiting on frame"
+    passed = flight_status(with_(gates=(("pose", "pass"), ("link", "pass"))), GOOD_MOCAP)
+    assert passed.state == "GATES" and passed.level is Level.OK and "arming" in passed.detail
+    lost = flight_status(with_(gates=gates, heartbeat_age=HEARTBEAT_TIMEOUT + 1), GOOD_MOCAP)
+    assert lost.state == "COMM LOST"  # a silent vehicle outranks the gates
