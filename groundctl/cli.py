@@ -384,9 +384,8 @@ def _identify(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check(args: argparse.Namespace) -> int:
-    from groundctl.control import stability
-    from groundctl.control.filters import VelocityFilter
+def _mission_and_loop(args: argparse.Namespace) -> tuple[Any, Any] | None:
+    """The mission and the vehicle file of ``check`` and ``tune`` (None: said why)."""
     from groundctl.mission.schema import MissionError, load_mission
     from groundctl.mission.vehicle_model import load_vehicle_model
 
@@ -395,11 +394,22 @@ def _check(args: argparse.Namespace) -> int:
         vehicle = load_vehicle_model(args.model)
     except MissionError as err:
         print(f"groundctl: {err}", file=sys.stderr)
-        return 2
+        return None
     if vehicle.attitude_loop is None:
         print(f"groundctl: {args.model} has no [attitude_loop]: run groundctl identify",
               file=sys.stderr)  # fmt: skip
+        return None
+    return mission, vehicle
+
+
+def _check(args: argparse.Namespace) -> int:
+    from groundctl.control import stability
+    from groundctl.control.filters import VelocityFilter
+
+    loaded = _mission_and_loop(args)
+    if loaded is None:
         return 2
+    mission, vehicle = loaded
     path = (stability.TELEMETRY_PATH if args.position_source == "telemetry"
             else stability.MeasurementPath())  # fmt: skip
     print(f"{mission.name} on {vehicle.source}: {vehicle.attitude_loop.describe()}")
@@ -449,21 +459,14 @@ def _tune(args: argparse.Namespace) -> int:
         scale_text,
         tune,
     )
-    from groundctl.mission.schema import MissionError, load_mission
-    from groundctl.mission.vehicle_model import load_vehicle_model
+    from groundctl.mission.schema import load_mission
     from groundctl.mission.writer import with_gains
     from groundctl.runtime.flight import loop_rate, tick_mode
 
-    try:
-        mission = load_mission(args.mission)
-        vehicle = load_vehicle_model(args.model)
-    except MissionError as err:
-        print(f"groundctl: {err}", file=sys.stderr)
+    loaded = _mission_and_loop(args)
+    if loaded is None:
         return 2
-    if vehicle.attitude_loop is None:
-        print(f"groundctl: {args.model} has no [attitude_loop]: run groundctl identify",
-              file=sys.stderr)  # fmt: skip
-        return 2
+    mission, vehicle = loaded
     telemetry = args.position_source == "telemetry"
     path = dataclasses.replace(
         stability.TELEMETRY_PATH if telemetry else stability.MeasurementPath(),

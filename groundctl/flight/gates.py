@@ -155,13 +155,11 @@ def attitude_difference(mocap: Vec, vehicle: Vec) -> AttitudeDifference:
     return AttitudeDifference(m[0] - v[0], m[1] - v[1], _wrap_deg(m[2] - v[2]))
 
 
-def frame_option(name: str, yaw_deg: float, body_yaw_deg: float = 0.0) -> str:
+def frame_option(name: str, yaw_deg: float) -> str:
     """The ``groundctl`` options that select a frame convention."""
     words = [f"--mocap-frame {name}"]
     if round(yaw_deg):
         words.append(f"--mocap-yaw {round(yaw_deg):d}")
-    if round(body_yaw_deg):
-        words.append(f"--mocap-body-yaw {round(body_yaw_deg):d}")
     return " ".join(words)
 
 

@@ -275,7 +275,8 @@ async def lab_check(
         if abs(heading) > HEADING_HINT:  # NaN: no magnetometer, nothing said
             options.insert(0, f"--mocap-yaw {round(heading):d}")
         params = await session.link.all_params()
-        for line in parameter_report(params, ev_delay):
+        report = parameter_report(params, ev_delay)
+        for line in report:
             say(line)
     if options:
         fixed = " ".join(dict.fromkeys(options))
@@ -283,5 +284,5 @@ async def lab_check(
     else:
         as_read = frame_option(frame.name, math.degrees(frame.yaw_offset))
         say(f"the mocap's frame: right as read ({as_read})")
-    differs = any("differs" in line for line in parameter_report(params, ev_delay))
+    differs = any("differs" in line for line in report)
     return 1 if options or differs else 0
