@@ -242,7 +242,7 @@ def format_flight_table(results: list[Any]) -> str:
     """The metrics table ``groundctl fly`` prints: one row per flight."""
     nan = float("nan")
     lines = [
-        f"{'controller':<12} {'observer':<9} {'RMSE m':>7} {'MAE x,y,z m':>20} "
+        f"{'controller':<12} {'observer':<9} {'RMSE m':>7} {'predicted':>16} {'MAE x,y,z m':>20} "
         f"{'max |e| x,y,z m':>20} {'late p50/p99 ms':>15} {'mocap→sp p50/p99 ms':>19} "
         f"{'sp→vehicle p50/p99 ms':>21} {'mocap Hz':>8}  result"
     ]
@@ -256,19 +256,30 @@ def format_flight_table(results: list[Any]) -> str:
         to_vehicle = (f"{m.get('setpoint_to_vehicle_p50_ms', nan):.3f} / "
                       f"{m.get('setpoint_to_vehicle_p99_ms', nan):.3f}")  # fmt: skip
         outcome = r.outcome.summary
+        predicted = _predicted(m)
         if r.completed and "success" in m:
             outcome += "" if m["success"] else " (missed the success criteria)"
         lines.append(
             f"{m.get('controller', '?'):<12} {m.get('observer_input', '?'):<9} "
-            f"{m.get('rmse_m', nan):7.4f} {mae:>20} {peak:>20} "
+            f"{m.get('rmse_m', nan):7.4f} {predicted:>16} {mae:>20} {peak:>20} "
             f"{late:>15} {to_sp:>19} {to_vehicle:>21} {m.get('mocap_rate_hz', nan):8.1f}  {outcome}"
         )
         if "witness_rmse_m" in m:  # the telemetry pose's flight, as mocap saw it
             mae = ",".join(f"{v:.3f}" for v in m["witness_mae_m"])
             peak = ",".join(f"{v:.3f}" for v in m["witness_max_err_m"])
-            lines.append(f"{'':<12} {'(mocap)':<9} {m['witness_rmse_m']:7.4f} {mae:>20} "
+            lines.append(f"{'':<12} {'(mocap)':<9} {m['witness_rmse_m']:7.4f} {'':>16} {mae:>20} "
                          f"{peak:>20}")  # fmt: skip
     return "\n".join(lines)
+
+
+def _predicted(metrics: dict[str, Any]) -> str:
+    """The flight's predicted RMSE: preflight's p50/p95 when it ran, else the loop
+    model's along the reference (the feasibility check's), else a dash."""
+    p50 = metrics.get("preflight_rmse_p50_m")
+    if p50 is not None and math.isfinite(p50):
+        return f"{p50:.4f}/{metrics['preflight_rmse_p95_m']:.4f}"
+    model = metrics.get("predicted_rmse_m")
+    return f"{model:.4f}" if model is not None and math.isfinite(model) else "—"
 
 
 def _setup(args: argparse.Namespace) -> Any:
@@ -290,18 +301,24 @@ def _setup(args: argparse.Namespace) -> Any:
 
 
 def _fly(args: argparse.Namespace) -> int:
-    from groundctl.mission.schema import MissionError, load_mission
+    from groundctl.mission.schema import MissionError
     from groundctl.runtime.flight import FlightRefusedError
     from groundctl.runtime.session import fly_command
 
     try:
-        mission = load_mission(args.mission)
+        mission = _fly_mission(args)
         setup = _setup(args)
     except MissionError as err:
         print(f"groundctl: {err}", file=sys.stderr)
         return 2
     controllers = args.controllers or ([args.controller] if args.controller else None)
     controllers = controllers or [mission.controller]
+    predictions = {}
+    if args.preflight:
+        found = _fly_preflight(args, mission, setup, controllers)
+        if found is None:
+            return 2
+        predictions = found
     try:
         results = fly_command(mission, setup, controllers)
     except (MissionError, FlightRefusedError) as err:  # before arming
@@ -310,6 +327,13 @@ def _fly(args: argparse.Namespace) -> int:
     except (ConnectionError, RuntimeError, OSError) as err:
         print(f"groundctl: {err}", file=sys.stderr)
         return 1
+    for r in results:
+        ahead = predictions.get(r.metrics.get("controller"))
+        if ahead is not None:
+            r.metrics |= {"preflight_rmse_p50_m": ahead.rmse_p50,
+                          "preflight_rmse_p95_m": ahead.rmse_p95,
+                          "preflight_loss": ahead.loss_probability,
+                          "preflight_loss_interval": list(ahead.interval)}  # fmt: skip
     print(f"{mission.name}: {mission.description}")
     window = mission.tracking_window()
     print(f"tracking scored over t = {window[0]:.1f}..{window[1]:.1f} s of mission time")
@@ -320,6 +344,81 @@ def _fly(args: argparse.Namespace) -> int:
         with open(args.json, "w", encoding="utf-8") as out:
             json.dump([r.metrics for r in results], out, indent=2)
     return flight_exit_code(results)
+
+
+def _fly_preflight(
+    args: argparse.Namespace, mission: Any, setup: Any, controllers: list[str]
+) -> dict[str, Any] | None:
+    """``fly --preflight``: the preflight campaign per controller; None (said why) when
+    one is above ``--max-loss`` or it cannot run."""
+    from groundctl.bench.preflight import preflight
+    from groundctl.runtime.session import known_vehicle
+
+    _, vehicle = known_vehicle(mission, setup)
+    if vehicle is None or vehicle.attitude_loop is None:
+        print("groundctl: --preflight flies the vehicle file's attitude loop: give --model FILE "
+              "(groundctl identify writes one)", file=sys.stderr)  # fmt: skip
+        return None
+    print(f"preflight: {args.preflight_flights} lockstep flights per controller on "
+          f"{vehicle.source} …", file=sys.stderr, flush=True)  # fmt: skip
+    found = preflight(mission, vehicle, controllers, args.preflight_flights)
+    refused = []
+    for prediction in found:
+        print(f"  preflight {prediction.describe()}", file=sys.stderr)
+        if prediction.loss_probability > args.max_loss:
+            refused.append(prediction.controller)
+    if refused:
+        print(f"groundctl: Refused before arming: {', '.join(refused)} lost control in more "
+              f"than {args.max_loss:.1%} of the preflight flights (--max-loss)",
+              file=sys.stderr)  # fmt: skip
+        return None
+    return {p.controller: p for p in found}
+
+
+def _preflight(args: argparse.Namespace) -> int:
+    import os
+    import platform
+    import time
+
+    from groundctl.bench.preflight import left_out, mission_wind, preflight
+
+    loaded = _mission_and_loop(args)
+    if loaded is None:
+        return 2
+    mission, vehicle = loaded
+    names = args.controllers or [mission.controller]
+    wind = mission_wind(mission)
+    print(f"{mission.name} on {vehicle.source}: {args.flights} lockstep flights per controller, "
+          f"hover thrust ±10 %, ω_n ±15 %, delay ±10 ms, mocap noise and dropout, wind up to "
+          f"{wind:.1f} m/s")  # fmt: skip
+    for summary in left_out(mission):
+        print(f"  left out (a vehicle file has no rigid body for it): {summary}")
+    started = time.perf_counter()
+    found = preflight(mission, vehicle, names, args.flights, args.seed, args.workers,
+                      not args.plain)  # fmt: skip
+    for prediction in found:
+        print(f"  {prediction.describe()}")
+    print(f"  {time.perf_counter() - started:.1f} s on {platform.node()} ({os.cpu_count()} cores)")
+    if args.json:
+        rows = [row for p in found for row in p.rows]
+        with open(args.json, "w", encoding="utf-8") as out:
+            json.dump(rows, out, indent=1)
+    return 0
+
+
+def _fly_mission(args: argparse.Namespace) -> Any:
+    """The mission ``fly`` flies: the file, or one made around ``--trajectory``."""
+    from groundctl.mission.schema import MissionError, load_mission
+    from groundctl.mission.trajectory_file import trajectory_mission
+
+    if args.trajectory is None:
+        if args.mission is None:
+            raise MissionError("give a mission file, or --trajectory FILE")
+        return load_mission(args.mission)
+    base = load_mission(args.mission) if args.mission else None
+    mission, said = trajectory_mission(args.trajectory, args.frame, args.time_scale, base)
+    print(f"{mission.name}: {said}", file=sys.stderr)
+    return mission
 
 
 EXIT_YIELDED = 3
@@ -817,7 +916,25 @@ def build_parser() -> argparse.ArgumentParser:
     bench.set_defaults(run=_bench)
 
     fly = commands.add_parser("fly", help="fly a mission offboard (on sim-bridge with --sim)")
-    fly.add_argument("mission", help="a mission file, e.g. missions/circle.toml")
+    fly.add_argument(
+        "mission", nargs="?", default=None,
+        help="a mission file, e.g. missions/circle.toml; with --trajectory, the controller, "
+        "gains, vehicle and guard it flies the file with",
+    )  # fmt: skip
+    fly.add_argument(
+        "--trajectory", metavar="FILE",
+        help="fly a trajectory file (sampled CSV or uav_trajectories polynomials): take off "
+        "to its first point, fly it, land; the geofence is its extent plus 1 m",
+    )  # fmt: skip
+    fly.add_argument(
+        "--frame",
+        choices=("ned", "enu"),
+        default=None,
+        help="the trajectory file's frame (default: CSV ned, polynomials enu)",
+    )
+    fly.add_argument("--time-scale", type=float, default=1.0,
+                     help="fly the trajectory file this many times slower (Crazyswarm's "
+                     "timescale)")  # fmt: skip
     fly.add_argument("--sim", action="store_true", help="start sim-bridge in loopback and fly it")
     _vehicle_options(fly)
     _frame_and_gate_options(fly)
@@ -841,6 +958,21 @@ def build_parser() -> argparse.ArgumentParser:
         "source and the controller's rate is not above the pose rate",
     )  # fmt: skip
     fly.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
+    fly.add_argument(
+        "--preflight", action="store_true",
+        help="first fly the mission's preflight campaign on the vehicle file (groundctl "
+        "preflight); refuse above --max-loss; the table puts its RMSE p50/p95 beside the flown",
+    )  # fmt: skip
+    fly.add_argument("--max-loss", type=float, default=0.01, metavar="P",
+                     help="with --preflight: the largest share of its flights that may lose "
+                     "control (default 0.01)")  # fmt: skip
+    fly.add_argument(
+        "--preflight-flights",
+        type=whole(1),
+        default=40,
+        metavar="N",
+        help="with --preflight: flights per controller (default 40)",
+    )
     fly.add_argument(
         "--force", action="store_true",
         help="fly even when the stability check predicts too little margin",
@@ -879,6 +1011,24 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated names (default: {everyone})",
     )  # fmt: skip
     check.set_defaults(run=_check)
+
+    pre = commands.add_parser(
+        "preflight",
+        help="lockstep flights of a mission on its vehicle file's identified loop, with the "
+        "identification's and the lab's uncertainty: P(lost control) and the RMSE tail",
+    )
+    pre.add_argument("mission", help="the mission to fly")
+    pre.add_argument("--model", required=True, metavar="FILE", help="vehicle file")
+    pre.add_argument(
+        "--controllers", type=lambda text: _controller_list(text, tuple(FLIGHT_CONTROLLERS)),
+        default=None, help="comma-separated names (default: the mission's)",
+    )  # fmt: skip
+    pre.add_argument("--flights", type=whole(1), default=40, help="per controller (default 40)")
+    pre.add_argument("--seed", type=int, default=2026, help="every flight's draw derives from it")
+    pre.add_argument("--workers", type=int, default=None, help="Ray CPUs (default: every core)")
+    pre.add_argument("--plain", action="store_true", help="one flight after another, no Ray")
+    pre.add_argument("--json", metavar="FILE", help="every flight's draw and result")
+    pre.set_defaults(run=_preflight)
 
     lab = commands.add_parser(
         "lab-check",

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,6 +98,54 @@ class AttitudeLoopModel:
             f"T {self.thrust_time_constant * 1e3:.0f} ms, delay {self.thrust_delay * 1e3:.0f} ms; "
             f"drag {self.drag:.2f}/s"
         )
+
+
+class LoopChannel:
+    """One channel of the attitude loop, exact over each plant step for a command held
+    over it (zero-order hold): the rational part's state, fed the command ``delay`` late
+    — over a step, the command of ``n + 1`` steps ago for the delay's fraction ``f`` of a
+    step, then that of ``n`` steps ago."""
+
+    def __init__(self, model: AttitudeLoopModel, dt: float, tilt: bool, start: float) -> None:
+        delay = model.delay if tilt else model.thrust_delay
+        gain = model.gain if tilt else 1.0
+        if tilt and model.order == 2:
+            wn, zeta = model.natural_frequency, model.damping
+            a = np.array([[0.0, 1.0], [-(wn**2), -2.0 * zeta * wn]])
+            b = np.array([0.0, gain * wn**2])
+        else:
+            tau = model.time_constant if tilt else model.thrust_time_constant
+            a = np.array([[-1.0 / max(tau, 1e-6)]])
+            b = np.array([gain / max(tau, 1e-6)])
+        whole = math.floor(delay / dt + 1e-9)
+        fraction = delay - whole * dt
+        self.early = self._hold(a, b, fraction)
+        self.late = self._hold(a, b, dt - fraction)
+        self.gain, self.length = gain, whole + 1
+        self.x = np.zeros(len(b))
+        self.queue: deque[float] = deque()
+        self.reset(start)
+
+    def reset(self, value: float) -> None:
+        """At rest on ``value`` commanded for as long as the delay."""
+        self.x[:] = 0.0
+        self.x[0] = self.gain * value
+        self.queue = deque([value] * self.length)
+
+    @staticmethod
+    def _hold(a: Vec, b: Vec, span: float) -> tuple[Vec, Vec]:
+        from scipy.linalg import expm
+
+        phi = expm(a * span)
+        return phi, np.linalg.solve(a, (phi - np.eye(len(b))) @ b)
+
+    def step(self, command: float) -> float:
+        """Advance one step with ``command`` issued at its start; the realised value."""
+        self.queue.append(command)
+        older = self.queue.popleft()
+        (phi_e, gamma_e), (phi_l, gamma_l) = self.early, self.late
+        self.x = phi_l @ (phi_e @ self.x + gamma_e * older) + gamma_l * self.queue[0]
+        return float(self.x[0])
 
 
 IDEAL = AttitudeLoopModel()

@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from scipy.linalg import expm
 
-from groundctl.control.attitude_loop import AttitudeLoopModel
+from groundctl.control.attitude_loop import LoopChannel
 from groundctl.control.registry import make_controller
 from groundctl.control.rotations import quat_from_euler, rotation_from_quat
 from groundctl.control.stability import Plant
@@ -43,45 +42,15 @@ class Prediction:
     """m, the largest distance from the reference there."""
     peak_tilt_deg: float
     """The largest realised tilt."""
+    t: Vec = field(default_factory=lambda: np.empty(0))
+    """Mission time (s) of each scored error."""
+    error: Vec = field(default_factory=lambda: np.empty(0))
+    """m, the distance from the reference at each of :attr:`t`."""
 
-
-class LoopChannel:
-    """One channel of the attitude loop, exact over each plant step for a command held
-    over it (zero-order hold): the rational part's state, fed the command ``delay`` late
-    — over a step, the command of ``n + 1`` steps ago for the delay's fraction ``f`` of a
-    step, then that of ``n`` steps ago."""
-
-    def __init__(self, model: AttitudeLoopModel, dt: float, tilt: bool, start: float) -> None:
-        delay = model.delay if tilt else model.thrust_delay
-        gain = model.gain if tilt else 1.0
-        if tilt and model.order == 2:
-            wn, zeta = model.natural_frequency, model.damping
-            a = np.array([[0.0, 1.0], [-(wn**2), -2.0 * zeta * wn]])
-            b = np.array([0.0, gain * wn**2])
-        else:
-            tau = model.time_constant if tilt else model.thrust_time_constant
-            a = np.array([[-1.0 / max(tau, 1e-6)]])
-            b = np.array([gain / max(tau, 1e-6)])
-        whole = math.floor(delay / dt + 1e-9)
-        fraction = delay - whole * dt
-        self.early = self._hold(a, b, fraction)
-        self.late = self._hold(a, b, dt - fraction)
-        self.x = np.zeros(len(b))
-        self.x[0] = gain * start
-        self.queue: deque[float] = deque([start] * (whole + 1))
-
-    @staticmethod
-    def _hold(a: Vec, b: Vec, span: float) -> tuple[Vec, Vec]:
-        phi = expm(a * span)
-        return phi, np.linalg.solve(a, (phi - np.eye(len(b))) @ b)
-
-    def step(self, command: float) -> float:
-        """Advance one step with ``command`` issued at its start; the realised value."""
-        self.queue.append(command)
-        older = self.queue.popleft()
-        (phi_e, gamma_e), (phi_l, gamma_l) = self.early, self.late
-        self.x = phi_l @ (phi_e @ self.x + gamma_e * older) + gamma_l * self.queue[0]
-        return float(self.x[0])
+    def error_near(self, at: float, span: float = 0.5) -> float:
+        """The largest error within ``span`` s of mission time ``at`` (NaN outside)."""
+        near = np.abs(self.t - at) <= span
+        return float(self.error[near].max()) if near.any() else math.nan
 
 
 def predict(
@@ -120,6 +89,7 @@ def predict(
     pose_period, next_pose = 1.0 / path.pose_rate_hz, t
     seen_p, seen_v, seen_tilt = p.copy(), v.copy(), tilt
     errors: list[float] = []
+    times: list[float] = []
     peak = 0.0
     drag = np.array([loop.drag, loop.drag, 0.0])
     lift = model.max_thrust / model.mass
@@ -148,7 +118,9 @@ def predict(
         peak = max(peak, math.degrees(math.acos(min(1.0, math.cos(tilt[0]) * math.cos(tilt[1])))))
         if start <= t <= end:
             errors.append(float(np.linalg.norm(p - trajectory.at(t).position)))
+            times.append(t)
         if not np.all(np.isfinite(p)) or float(np.linalg.norm(p - reference.position)) > 50.0:
             return Prediction(math.inf, math.inf, peak)
     error = np.asarray(errors)
-    return Prediction(float(np.sqrt(np.mean(error**2))), float(error.max()), peak)
+    return Prediction(float(np.sqrt(np.mean(error**2))), float(error.max()), peak,
+                      np.asarray(times), error)  # fmt: skip

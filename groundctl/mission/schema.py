@@ -31,8 +31,12 @@ SEGMENT_FIELDS: dict[str, dict[str, Any]] = {
     "figure8": {"size": None, "speed": 0.5, "laps": 1.0, "ramp": 1.0},
     "helix": {"radius": None, "speed": 0.5, "laps": 1.0, "climb": 0.2, "ramp": 1.0},
     "land": {"speed": 0.4},
+    "trajectory": {"file": None, "frame": "", "time_scale": 1.0, "speed": 0.5},
 }
-"""Per segment type: its fields and defaults (None: required)."""
+"""Per segment type: its fields and defaults (None: required). A ``trajectory`` flies a
+file (:mod:`groundctl.mission.trajectory_file`, path relative to the mission) in its
+``frame`` (default: the format's) slowed by ``time_scale``, reached from the previous
+segment's end by a move at ``speed``."""
 
 MAX_SPEED = 5.0
 """m/s: faster than any lab flight; a mission asking for more is a typo."""
@@ -59,6 +63,9 @@ class GuardLimits:
     geofence_max: tuple[float, float, float] = (5.0, 5.0, 0.5)
     """NED box, m."""
     max_tilt_deg: float = 40.0
+    max_thrust: float = 0.9
+    """Normalised thrust (of T_max) a reference may need at most, before arming: the rest
+    is the controller's to reject disturbances with."""
     min_altitude: float = -0.5
     max_altitude: float = 4.0
     mocap_timeout: float = 0.3
@@ -178,6 +185,11 @@ class Mission:
             elif kind == "land":
                 end = np.array([point[0], point[1], 0.0])
                 built.append(Move.at_speed(point, end, seg["speed"]))
+            elif kind == "trajectory":
+                curve = seg["curve"]
+                yaw = curve.at(0.0).yaw
+                transfer = Move.at_speed(point, curve.start_position, seg["speed"], yaw)
+                built.append(Trajectory([transfer, curve]))
             else:
                 size = float(seg["radius"] if "radius" in seg else seg["size"])
                 shape = "figure8" if kind == "figure8" else "circle"
@@ -343,6 +355,20 @@ def _disturbance(reader: FieldReader, item: dict[str, Any], i: int) -> Disturban
     return Disturbance(at, tuple(params), ", ".join(said))
 
 
+def _trajectory_file(reader: FieldReader, seg: dict[str, Any], i: int) -> Any:
+    """The segment's file, read and checked (its own errors name its line and column)."""
+    from groundctl.mission.trajectory_file import FRAMES, load_trajectory
+
+    if seg["frame"] and seg["frame"] not in FRAMES:
+        raise reader.fail(f"must be one of {', '.join(FRAMES)}, got {seg['frame']!r}", "frame",
+                          "segment", i)  # fmt: skip
+    path = Path(seg["file"])
+    if not path.is_absolute():
+        path = Path(reader.source).parent / path
+    seg["file"] = os.path.normpath(path)
+    return load_trajectory(seg["file"], seg["frame"] or None, seg["time_scale"])
+
+
 def parse_disturbance(item: dict[str, Any], source: str) -> Disturbance:
     """One disturbance given as a table's fields (the console's live panel), checked
     as a mission's ``[[disturbance]]`` is."""
@@ -446,6 +472,10 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
                 out[key] = default
             elif key in ("position", "to"):
                 out[key] = reader.vector("segment", seg, key, 3, i)
+            elif key in ("file", "frame"):
+                if not isinstance(seg[key], str):
+                    raise reader.fail(f"must be a string, got {seg[key]!r}", key, "segment", i)
+                out[key] = seg[key]
             else:
                 out[key] = reader.number("segment", seg, key, i, positive=key != "climb")
         if out.get("speed", 0.0) > MAX_SPEED:
@@ -455,6 +485,8 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
                 "segment",
                 i,
             )
+        if kind == "trajectory":
+            out["curve"] = _trajectory_file(reader, out, i)
         size = out.get("radius", out.get("size"))
         if size is not None:
             accel = out["speed"] ** 2 / size * (1.0 if kind != "figure8" else math.sqrt(5.0))

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -130,13 +132,20 @@ class Periodic:
         return self.size * self.rate**2 * peak
 
 
-Segment = Move | Hold | Periodic
+class Segment(Protocol):
+    """A piece of the reference: a move, a hold, a periodic path, a file's trajectory or
+    segments back to back."""
+
+    @property
+    def duration(self) -> float: ...
+
+    def at(self, t: float) -> Reference: ...
 
 
 class Trajectory:
     """Segments back to back; ``at(t)`` past the end holds the final point."""
 
-    def __init__(self, segments: list[Segment]) -> None:
+    def __init__(self, segments: Sequence[Segment]) -> None:
         if not segments:
             raise ValueError("a trajectory needs at least one segment")
         self.segments = segments

@@ -47,7 +47,8 @@ from groundctl.link.ulog import download_flight_log
 from groundctl.link.vehicle import TELEMETRY_COLUMNS, CommandResult, TelemetrySnapshot, VehicleLink
 from groundctl.logs.metrics import flight_metrics, tracking_metrics
 from groundctl.logs.writer import CsvStream, FlightLog, read_ticks
-from groundctl.mission.schema import Mission
+from groundctl.mission.feasibility import check_feasibility
+from groundctl.mission.schema import Mission, MissionError
 from groundctl.mocap.source import MocapSource, PoseSample
 from groundctl.runtime.timing import DeadlineTimer, PoseTicks
 from labspec.frames import FrameConvention
@@ -276,6 +277,8 @@ class LiveFlight:
         self.previous = (link.on_event, link.on_position, link.on_status)
         self.unsubscribe: Callable[[], None] = _nothing
         self.told_gates: list[Gate] = []
+        self.predicted_rmse = math.nan
+        """m: the loop model's tracking on this reference (NaN: not predicted)."""
 
     def _plan(self) -> FlightPlan:
         on_mocap = self.mode == "mocap"
@@ -366,9 +369,42 @@ class LiveFlight:
             finally:
                 for text in said:
                     self.tell(text)
+        said = []
+        try:
+            await asyncio.to_thread(self._check_feasibility, said.append)
+        finally:
+            for text in said:
+                self.tell(text)
         ticks = "a tick per new pose" if self.mode == "mocap" else f"{self.rate:g} Hz deadlines"
         receipts = "yes" if self.receipts is not None else "none"
         self.tell(f"loop: {ticks}; receipts from the vehicle: {receipts}")
+
+    def _check_feasibility(self, tell: Callable[[str], None]) -> None:
+        """The reference against the vehicle's limits, from where it stands, with the
+        predicted tracking; refuse one over a limit unless forced (on a thread)."""
+        sample = self.source.latest()
+        start = (0.0, 0.0, 0.0)
+        if sample is not None and np.all(np.isfinite(sample.position)):
+            start = (float(sample.position[0]), float(sample.position[1]), 0.0)
+        path = measurement_path(self.opts.position_source, self.source)
+        try:
+            found = check_feasibility(
+                self.mission, self.model.hover_thrust, self.opts.attitude_loop, [self.name],
+                start, path,
+            )  # fmt: skip
+        except MissionError:
+            return  # the core refuses a reference outside the guard's box, naming it
+        tell("feasibility (the reference against the vehicle's limits):")
+        for line in found.describe():
+            tell(line)
+        if self.name in found.predictions:
+            self.predicted_rmse = found.predictions[self.name].rmse
+        if not found.refused:
+            return
+        if self.opts.force:
+            tell("flying anyway (--force)")
+            return
+        raise FlightRefusedError(f"Refused before arming: {found.refusal()}; --force flies anyway")
 
     async def _on_mocap(self) -> None:
         """A tick in each new pose's own callback; without one for POSE_WAIT intervals,
@@ -500,6 +536,7 @@ class LiveFlight:
                 self.log.folder / "witness.csv", self.core.plan.tracking_window
             )
         metrics["observer_input"] = getattr(self.config, "observer_input", "none")
+        metrics["predicted_rmse_m"] = self.predicted_rmse
         self.log.write_json("metrics.json", metrics)
         await self._px4_log()
         try:
