@@ -177,6 +177,9 @@ class FlightPlan:
     disturbances: Sequence[Disturbance] = ()
     tracking_window: tuple[float, float] = (0.0, math.inf)
     """Mission time the vehicle must be in the air (and is scored)."""
+    window_of: Callable[[], tuple[float, float]] | None = None
+    """The tracking window as it grows, for a reference that does (a script's,
+    :mod:`groundctl.api`); None: :attr:`tracking_window`."""
     rate_window: tuple[float, float] | None = None
     """The pose stream's rate window, if not the guard's mocap one."""
     excitation: Callable[[float], tuple[float, float, float]] | None = None
@@ -598,10 +601,15 @@ class FlightCore:
             return f"the vehicle's estimate is {distance:.2f} m from the mocap (limit {limit:g})"
         return None
 
+    def window(self) -> tuple[float, float]:
+        """The tracking window: the plan's, or its reference's as it grows."""
+        plan = self.plan
+        return plan.tracking_window if plan.window_of is None else plan.window_of()
+
     def _ground_contact(self, now: float, t: float, status: VehicleStatus) -> str | None:
         """On the ground inside the tracking window (the reference is in the air there),
         for longer than a touch: a crash, or a vehicle that never took off."""
-        start, end = self.plan.tracking_window
+        start, end = self.window()
         if status.in_air or not start <= t <= end:
             self.ground_since = None
             return None
@@ -676,7 +684,7 @@ class FlightCore:
         t = self._mission_time(now)
         acts.release = True
         acts.setpoint = None
-        if t >= self.plan.tracking_window[1]:
+        if t >= self.window()[1]:
             self.outcome = Outcome("completed", "", t)
             self._to(Phase.LANDED, now, acts, "landed: the vehicle disarmed itself on the ground")
         else:

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from groundctl.control.registry import CONTROLLERS, make_config
-from groundctl.control.types import ConfigError, G
+from groundctl.control.types import ConfigError, G, Vec
 from groundctl.mission.trajectory import Hold, Move, Periodic, Segment, Trajectory
 
 SEGMENT_FIELDS: dict[str, dict[str, Any]] = {
@@ -173,34 +173,37 @@ class Mission:
         point = np.array(start, dtype=np.float64)
         built: list[Segment] = []
         for seg in self.segments:
-            kind = seg["type"]
-            if kind == "takeoff":
-                end = np.array([point[0], point[1], -seg["altitude"]])
-                built.append(Move.at_speed(point, end, seg["speed"]))
-            elif kind == "hover":
-                built.append(Hold(point.copy(), seg["duration"]))
-            elif kind in ("goto", "line"):
-                end = np.array(seg["position" if kind == "goto" else "to"], dtype=np.float64)
-                built.append(Move.at_speed(point, end, seg["speed"]))
-            elif kind == "land":
-                end = np.array([point[0], point[1], 0.0])
-                built.append(Move.at_speed(point, end, seg["speed"]))
-            elif kind == "trajectory":
-                curve = seg["curve"]
-                yaw = curve.at(0.0).yaw
-                transfer = Move.at_speed(point, curve.start_position, seg["speed"], yaw)
-                built.append(Trajectory([transfer, curve]))
-            else:
-                size = float(seg["radius"] if "radius" in seg else seg["size"])
-                shape = "figure8" if kind == "figure8" else "circle"
-                rate = seg["speed"] / size
-                climb = -seg.get("climb", 0.0) if kind == "helix" else 0.0
-                built.append(
-                    Periodic(shape, point.copy(), size, rate, seg["laps"], seg["ramp"], climb)
-                )
+            built.append(build_segment(seg, point))
             last = built[-1]
             point = last.at(last.duration).position.copy()
         return Trajectory(built)
+
+
+def build_segment(seg: dict[str, Any], point: Vec) -> Segment:
+    """A checked segment (:func:`check_segment`) as a piece of the reference, starting at
+    ``point`` (NED)."""
+    kind = seg["type"]
+    if kind == "takeoff":
+        end = np.array([point[0], point[1], -seg["altitude"]])
+        return Move.at_speed(point, end, seg["speed"])
+    if kind == "hover":
+        return Hold(point.copy(), seg["duration"])
+    if kind in ("goto", "line"):
+        end = np.array(seg["position" if kind == "goto" else "to"], dtype=np.float64)
+        return Move.at_speed(point, end, seg["speed"])
+    if kind == "land":
+        end = np.array([point[0], point[1], 0.0])
+        return Move.at_speed(point, end, seg["speed"])
+    if kind == "trajectory":
+        curve = seg["curve"]
+        yaw = curve.at(0.0).yaw
+        transfer = Move.at_speed(point, curve.start_position, seg["speed"], yaw)
+        return Trajectory([transfer, curve])
+    size = float(seg["radius"] if "radius" in seg else seg["size"])
+    shape = "figure8" if kind == "figure8" else "circle"
+    climb = -seg.get("climb", 0.0) if kind == "helix" else 0.0
+    rate = seg["speed"] / size
+    return Periodic(shape, point.copy(), size, rate, seg["laps"], seg["ramp"], climb)
 
 
 def _line_of(text: str, key: str, table: str | None = None, index: int = 0) -> int:
@@ -355,6 +358,57 @@ def _disturbance(reader: FieldReader, item: dict[str, Any], i: int) -> Disturban
     return Disturbance(at, tuple(params), ", ".join(said))
 
 
+def check_segment(
+    reader: FieldReader, seg: dict[str, Any], i: int, guard: GuardLimits
+) -> dict[str, Any]:
+    """The ``i``-th ``[[segment]]`` checked (fields, speed, the tilt a periodic path
+    needs under ``guard``), its defaults filled in; a trajectory's file read."""
+    max_accel = G * math.tan(math.radians(guard.max_tilt_deg)) * 0.7
+    kind = seg.get("type")
+    if kind not in SEGMENT_FIELDS:
+        raise reader.fail(
+            f"unknown segment type {kind!r} (known: {', '.join(SEGMENT_FIELDS)})",
+            "type",
+            "segment",
+            i,
+        )
+    spec = SEGMENT_FIELDS[kind]
+    reader.only("segment", seg, {"type", *spec}, i)
+    out: dict[str, Any] = {"type": kind}
+    for key, default in spec.items():
+        if key not in seg:
+            if default is None:
+                raise reader.fail(f"{kind} needs {key!r}", "type", "segment", i)
+            out[key] = default
+        elif key in ("position", "to"):
+            out[key] = reader.vector("segment", seg, key, 3, i)
+        elif key in ("file", "frame"):
+            if not isinstance(seg[key], str):
+                raise reader.fail(f"must be a string, got {seg[key]!r}", key, "segment", i)
+            out[key] = seg[key]
+        else:
+            out[key] = reader.number("segment", seg, key, i, positive=key != "climb")
+    if out.get("speed", 0.0) > MAX_SPEED:
+        raise reader.fail(
+            f"infeasible speed {out['speed']:g} m/s (at most {MAX_SPEED:g})",
+            "speed",
+            "segment",
+            i,
+        )
+    if kind == "trajectory":
+        out["curve"] = _trajectory_file(reader, out, i)
+    size = out.get("radius", out.get("size"))
+    if size is not None:
+        accel = out["speed"] ** 2 / size * (1.0 if kind != "figure8" else math.sqrt(5.0))
+        if accel > max_accel:
+            raise reader.fail(
+                f"infeasible speed {out['speed']:g} m/s: needs {accel:.1f} m/s² on this path, "
+                f"the {guard.max_tilt_deg:g}° tilt limit allows {max_accel:.1f}",
+                "speed", "segment", i,
+            )  # fmt: skip
+    return out
+
+
 def _trajectory_file(reader: FieldReader, seg: dict[str, Any], i: int) -> Any:
     """The segment's file, read and checked (its own errors name its line and column)."""
     from groundctl.mission.trajectory_file import FRAMES, load_trajectory
@@ -450,53 +504,7 @@ def parse_mission(text: str, source: str = "<mission>") -> Mission:
         else:
             guard_values[key] = reader.number("guard", guard_data, key, positive=False)
     guard = GuardLimits(**guard_values)
-    max_accel = G * math.tan(math.radians(guard.max_tilt_deg)) * 0.7
-
-    checked: list[dict[str, Any]] = []
-    for i, seg in enumerate(segments):
-        kind = seg.get("type")
-        if kind not in SEGMENT_FIELDS:
-            raise reader.fail(
-                f"unknown segment type {kind!r} (known: {', '.join(SEGMENT_FIELDS)})",
-                "type",
-                "segment",
-                i,
-            )
-        spec = SEGMENT_FIELDS[kind]
-        reader.only("segment", seg, {"type", *spec}, i)
-        out: dict[str, Any] = {"type": kind}
-        for key, default in spec.items():
-            if key not in seg:
-                if default is None:
-                    raise reader.fail(f"{kind} needs {key!r}", "type", "segment", i)
-                out[key] = default
-            elif key in ("position", "to"):
-                out[key] = reader.vector("segment", seg, key, 3, i)
-            elif key in ("file", "frame"):
-                if not isinstance(seg[key], str):
-                    raise reader.fail(f"must be a string, got {seg[key]!r}", key, "segment", i)
-                out[key] = seg[key]
-            else:
-                out[key] = reader.number("segment", seg, key, i, positive=key != "climb")
-        if out.get("speed", 0.0) > MAX_SPEED:
-            raise reader.fail(
-                f"infeasible speed {out['speed']:g} m/s (at most {MAX_SPEED:g})",
-                "speed",
-                "segment",
-                i,
-            )
-        if kind == "trajectory":
-            out["curve"] = _trajectory_file(reader, out, i)
-        size = out.get("radius", out.get("size"))
-        if size is not None:
-            accel = out["speed"] ** 2 / size * (1.0 if kind != "figure8" else math.sqrt(5.0))
-            if accel > max_accel:
-                raise reader.fail(
-                    f"infeasible speed {out['speed']:g} m/s: needs {accel:.1f} m/s² on this path, "
-                    f"the {guard.max_tilt_deg:g}° tilt limit allows {max_accel:.1f}",
-                    "speed", "segment", i,
-                )  # fmt: skip
-        checked.append(out)
+    checked = [check_segment(reader, seg, i, guard) for i, seg in enumerate(segments)]
 
     success = data.get("success", {})
     reader.only("success", success, {"max_rmse_m", "max_error_m"})

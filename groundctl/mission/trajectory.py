@@ -55,9 +55,11 @@ class Move:
 
     @classmethod
     def at_speed(cls, start: Vec, end: Vec, speed: float, yaw: float = 0.0) -> Move:
-        """A move whose peak speed is ``speed`` m/s."""
+        """A move whose peak speed is ``speed`` m/s; none (no time) for less than a
+        micrometre, whose quintic would ask for a near-infinite acceleration."""
         distance = float(np.linalg.norm(end - start))
-        return cls(start, end, MIN_JERK_PEAK * distance / speed if distance > 0 else 0.0, yaw)
+        moving = distance > 1e-6
+        return cls(start, end, MIN_JERK_PEAK * distance / speed if moving else 0.0, yaw)
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -40,6 +40,7 @@ from groundctl.flight.core import (
     Outcome,
     Phase,
     TickRow,
+    Trajectory,
 )
 from groundctl.flight.gates import GATE_NAMES, Gate, GateSettings
 from groundctl.link.receipts import ReceiptListener
@@ -154,6 +155,14 @@ Progress = Callable[[TickRow, float], None]
 must return at once."""
 
 
+class Script(Protocol):
+    """What a scripted flight's reference offers the flight core."""
+
+    def trajectory_from(self, start: tuple[float, float, float]) -> Trajectory: ...
+
+    def tracking_window(self) -> tuple[float, float]: ...
+
+
 @dataclass(frozen=True)
 class FlightOptions:
     controller: str | None = None
@@ -198,6 +207,9 @@ class FlightOptions:
     """Told of the gates' judgement on each look before arming (the console's banner)."""
     ulog: bool = True
     """Download PX4's own log of the flight into its folder once disarmed (``--no-ulog``)."""
+    script: Script | None = None
+    """A script's growing reference (:mod:`groundctl.api`) in place of the mission's
+    segments: flown from its takeoff, scored over its window, landed when it closes."""
 
     def __post_init__(self) -> None:
         if self.position_source not in ("mocap", "telemetry"):
@@ -287,6 +299,16 @@ class LiveFlight:
         if on_mocap:
             bounds = (bounds[0], min(bounds[1], 0.9 * euler_step_bound(self.controller)))
         telemetry = self.opts.position_source == "telemetry"
+        if self.opts.script is not None:
+            script = self.opts.script
+            return FlightPlan(
+                script.trajectory_from, self.mission.guard, self.rate, self.model.hover_thrust,
+                on_mocap=on_mocap, step_bounds=bounds, disarm_timeout=self.opts.disarm_timeout,
+                window_of=script.tracking_window, gates=GateSettings(
+                    self.opts.frame, not telemetry, self.opts.forwarding, self.opts.skip_gates,
+                    self.opts.gate_wait, GATE_HOLD,
+                ),
+            )  # fmt: skip
         return FlightPlan.for_mission(
             self.mission, self.rate, self.model.hover_thrust, on_mocap=on_mocap,
             step_bounds=bounds, disarm_timeout=self.opts.disarm_timeout,
@@ -382,6 +404,9 @@ class LiveFlight:
     def _check_feasibility(self, tell: Callable[[str], None]) -> None:
         """The reference against the vehicle's limits, from where it stands, with the
         predicted tracking; refuse one over a limit unless forced (on a thread)."""
+        if self.opts.script is not None:
+            tell("feasibility: a script's segments are checked against the geofence as they come")
+            return
         sample = self.source.latest()
         start = (0.0, 0.0, 0.0)
         if sample is not None and np.all(np.isfinite(sample.position)):
@@ -529,12 +554,10 @@ class LiveFlight:
         await self._settle_commands()
         outcome = self.core.outcome
         metrics = _metrics(self.log, self.name, self.mission, self.rate, outcome,
-                           self.core.plan.tracking_window, self.source)  # fmt: skip
+                           self.core.window(), self.source)  # fmt: skip
         if self.witness_csv is not None:
             self.witness_csv.close()
-            metrics |= _witness_metrics(
-                self.log.folder / "witness.csv", self.core.plan.tracking_window
-            )
+            metrics |= _witness_metrics(self.log.folder / "witness.csv", self.core.window())
         metrics["observer_input"] = getattr(self.config, "observer_input", "none")
         metrics["predicted_rmse_m"] = self.predicted_rmse
         self.log.write_json("metrics.json", metrics)
@@ -543,7 +566,7 @@ class LiveFlight:
             from groundctl.logs.plots import plot_flight
 
             plot_flight(self.log.folder, f"{self.mission.name}: {self.name}",
-                        self.core.plan.tracking_window)  # fmt: skip
+                        self.core.window())  # fmt: skip
         except Exception as err:  # plots are a convenience; the data is already safe
             self.tell(f"plots failed: {err!r}")
         return FlightResult(outcome, self.log.folder, metrics)
