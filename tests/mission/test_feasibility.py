@@ -79,6 +79,6 @@ def test_the_45_degree_frequency_of_a_pure_delay():
 def test_fast_motion_is_the_rms_above_the_cut():
     t = np.arange(0.0, 20.0, 0.01)
     slow, fast = 0.2 * np.sin(2 * np.pi * 0.25 * t), 0.01 * np.sin(2 * np.pi * 2.0 * t)
-    accel = -(2 * np.pi * 0.25) ** 2 * slow - (2 * np.pi * 2.0) ** 2 * fast
+    accel = -((2 * np.pi * 0.25) ** 2) * slow - (2 * np.pi * 2.0) ** 2 * fast
     rms, _ = fast_motion(t, np.column_stack([accel, 0 * t, 0 * t]), 1.0)
     assert rms == pytest.approx(0.01 / np.sqrt(2), rel=1e-3)
