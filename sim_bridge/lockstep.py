@@ -229,7 +229,8 @@ class _Vehicle:
     def send(self, setpoint: Setpoint) -> None:
         """As SET_ATTITUDE_TARGET or SET_POSITION_TARGET_LOCAL_NED, by its kind."""
         if setpoint.kind == "position":
-            target = PositionTarget(setpoint.position, setpoint.velocity, None, setpoint.yaw, None)
+            target = PositionTarget(setpoint.position, setpoint.velocity, setpoint.acceleration,
+                                    setpoint.yaw, None)  # fmt: skip
             self.autopilot.position_target(target)
             return
         roll, pitch, yaw, thrust = setpoint.attitude_thrust()

@@ -1,6 +1,7 @@
 """The autopilot's own position controller as a flight's controller: groundctl streams
-the mission's reference as position + velocity setpoints and PX4's mc_pos_control flies
-them (what a user would otherwise fly), scored like any flight."""
+the mission's reference as position + velocity + acceleration setpoints (the acceleration
+PX4's feed-forward) and PX4's mc_pos_control flies them (what a user would otherwise fly),
+scored like any flight."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ class OnboardConfig:
 
 
 class ReferenceStream(OuterLoop):
-    """The reference's position, velocity and yaw, every tick."""
+    """The reference's position, velocity, acceleration and yaw, every tick."""
 
     def __init__(self, config: OnboardConfig, model: KnownModel, dt: float) -> None:
         self.config = config
@@ -42,5 +43,6 @@ class ReferenceStream(OuterLoop):
     def standby(self, reference: Reference, yaw: float, thrust: float) -> Setpoint:
         """The reference itself: the autopilot holds its first point until it moves."""
         return PositionVelocitySetpoint(
-            reference.position.copy(), reference.velocity.copy(), reference.yaw
-        )
+            reference.position.copy(), reference.velocity.copy(), reference.yaw,
+            reference.acceleration.copy(),
+        )  # fmt: skip

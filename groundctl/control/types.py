@@ -177,11 +177,13 @@ class AttitudeThrustSetpoint:
 @dataclass(frozen=True)
 class PositionVelocitySetpoint:
     """What goes to PX4 as SET_POSITION_TARGET_LOCAL_NED: position (NED m), velocity
-    (NED m/s) and yaw (rad), flown by the autopilot's own position controller."""
+    (NED m/s), acceleration (NED m/s², PX4's feed-forward) and yaw (rad), flown by the
+    autopilot's own position controller."""
 
     position: Vec
     velocity: Vec
     yaw: float
+    acceleration: Vec = field(default_factory=lambda: np.zeros(3))
     tilt_limited: bool = False
     thrust_limited: bool = False
     kind: Literal["position"] = field(default="position", init=False, repr=False)

@@ -419,16 +419,23 @@ class VehicleLink:
     def send(self, setpoint: Setpoint) -> None:
         """Hand ``setpoint`` to MAVSDK, which re-sends it at 20 Hz until the next one or
         :meth:`release_setpoints`: an attitude + normalised thrust (SET_ATTITUDE_TARGET),
-        or a position + velocity for the autopilot's own position controller."""
-        from mavsdk.plugins.offboard import Attitude, PositionNedYaw, VelocityNedYaw
+        or a position + velocity + acceleration for the autopilot's own position controller."""
+        from mavsdk.plugins.offboard import (
+            AccelerationNed,
+            Attitude,
+            PositionNedYaw,
+            VelocityNedYaw,
+        )
 
         if setpoint.kind == "position":
             n, e, d = (float(v) for v in setpoint.position)
             vn, ve, vd = (float(v) for v in setpoint.velocity)
+            an, ae, ad = (float(v) for v in setpoint.acceleration)
             yaw_deg = math.degrees(setpoint.yaw)
-            self._setpoints.set_position_velocity_ned(
-                PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg)
-            )
+            self._setpoints.set_position_velocity_acceleration_ned(
+                PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg),
+                AccelerationNed(an, ae, ad),
+            )  # fmt: skip
             return
         roll, pitch, yaw = setpoint.roll, setpoint.pitch, setpoint.yaw
         self._setpoints.set_attitude(

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from groundctl.control.types import Reference, Vec
-from groundctl.mission.schema import Mission, MissionError, parse_mission
+from groundctl.mission.schema import GuardLimits, Mission, MissionError, parse_mission
 from groundctl.mission.writer import dumps
 
 FRAMES = ("ned", "enu")
@@ -457,7 +457,7 @@ def trajectory_mission(
     _, position, _, _ = curve.samples(20.0)
     points = np.vstack([position, np.zeros(3)])
     low, high = points.min(axis=0) - margin, points.max(axis=0) + margin
-    high[2] = max(high[2], 0.5)
+    high[2] = GuardLimits().geofence_max[2]  # down to just below the ground
     altitude = float(-low[2])
     data: dict[str, Any] = tomllib.loads(base.text) if base is not None else {}
     name = f"{p.stem}" if base is None else f"{base.name}-{p.stem}"
