@@ -504,6 +504,7 @@ def _mission_and_loop(args: argparse.Namespace) -> tuple[Any, Any] | None:
 def _check(args: argparse.Namespace) -> int:
     from groundctl.control import stability
     from groundctl.control.filters import VelocityFilter
+    from groundctl.mission.feasibility import check_feasibility
 
     loaded = _mission_and_loop(args)
     if loaded is None:
@@ -526,10 +527,17 @@ def _check(args: argparse.Namespace) -> int:
             continue
         print(f"  {report.describe()}")
         ok = ok and report.ok
+    found = check_feasibility(mission, vehicle.hover_thrust, vehicle.attitude_loop,
+                              args.controllers or [mission.controller], path=path)  # fmt: skip
+    print("feasibility (the reference from the origin against the vehicle's limits):")
+    for line in found.describe():
+        print(line)
+    if found.refused:
+        print(f"refused: {found.refusal()}")
     if not ok:
         print(f"gains that meet the margins, ready to fly: groundctl tune {args.mission} "
               f"--model {args.model} --write tuned.toml")  # fmt: skip
-    return 0 if ok else 1
+    return 0 if ok and not found.refused else 1
 
 
 def _margins(report: Any) -> str:
@@ -1001,7 +1009,9 @@ def build_parser() -> argparse.ArgumentParser:
     identify.set_defaults(run=_identify)
 
     check = commands.add_parser(
-        "check", help="every controller's stability margins on a vehicle file's attitude loop"
+        "check",
+        help="every controller's stability margins on a vehicle file's attitude loop, and "
+        "the mission's reference against the vehicle's limits",
     )
     check.add_argument("mission", help="the mission whose gains to check")
     check.add_argument("--model", required=True, metavar="FILE", help="vehicle file")

@@ -1,6 +1,7 @@
 """The console scripts as a user runs them."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -185,3 +186,29 @@ def test_tune_prints_its_table_and_writes_a_mission_ready_to_fly(tmp_path, capsy
         "px4-pid"
     )
     assert "groundctl tune" in out.read_text()
+
+
+def test_check_prints_the_feasibility_beside_the_margins(capsys):
+    root = Path(__file__).resolve().parents[1]
+    code = main(["check", str(root / "missions" / "figure8.toml"), "--model",
+                 str(root / "missions" / "vehicles" / "px4-sih.toml"),
+                 "--controllers", "cfo-mcpcc"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "cfo-mcpcc meets the margins" in out
+    assert "feasibility (the reference from the origin against the vehicle's limits):" in out
+    assert "  predicted cfo-mcpcc: RMSE 0.03" in out  # 0.0364 m; PX4 SITL flew 0.0353
+
+
+def test_preflight_prints_the_loss_probability_and_the_rmse_tail(tmp_path, capsys):
+    root = Path(__file__).resolve().parents[1]
+    rows = tmp_path / "rows.json"
+    code = main(["preflight", str(root / "missions" / "circle.toml"), "--model",
+                 str(root / "missions" / "vehicles" / "px4-sih.toml"), "--flights", "2",
+                 "--plain", "--json", str(rows)])  # fmt: skip
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "2 lockstep flights per controller, hover thrust ±10 %" in out
+    assert re.search(r"cfo-mcpcc: P\(lost control\) 0\.000 \[0\.000, 0\.658\] \(0 of 2\); "
+                     r"RMSE p50 0\.0\d+ m, p95 0\.0\d+ m", out), out  # fmt: skip
+    assert len(json.loads(rows.read_text())) == 2
