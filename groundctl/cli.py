@@ -365,11 +365,11 @@ def _fly_preflight(
     refused = []
     for prediction in found:
         print(f"  preflight {prediction.describe()}", file=sys.stderr)
-        if prediction.loss_probability > args.max_loss:
+        if not prediction.flights or prediction.loss_probability > args.max_loss:
             refused.append(prediction.controller)
     if refused:
         print(f"groundctl: Refused before arming: {', '.join(refused)} lost control in more "
-              f"than {args.max_loss:.1%} of the preflight flights (--max-loss)",
+              f"than {args.max_loss:.1%} of the preflight flights (--max-loss), or none flew",
               file=sys.stderr)  # fmt: skip
         return None
     return {p.controller: p for p in found}

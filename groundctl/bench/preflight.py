@@ -123,14 +123,16 @@ def fly_draw(mission: Mission, vehicle: VehicleModel, name: str, draw: Draw) -> 
                        seed=draw.seed)  # fmt: skip
     flight = lockstep.fly(sim, controller, plan, mocap)  # type: ignore[arg-type]
     outcome = flight.outcome
-    lost = outcome.kind != "completed" or bool(outcome.then)
+    refused = outcome.kind == "refused"  # the reference or a gate: no flight to judge
+    lost = not refused and (outcome.kind != "completed" or bool(outcome.then))
     metrics = tracking_metrics(flight.log.t_outer, flight.truth, flight.log.reference,
                                plan.tracking_window)  # fmt: skip
     return dataclasses.asdict(draw) | {
         "controller": name,
         "lost": lost,
+        "refused": refused,
         "reason": outcome.summary,
-        "rmse_m": float(metrics["rmse_m"]) if not lost else math.nan,  # type: ignore[arg-type]
+        "rmse_m": math.nan if lost or refused else float(metrics["rmse_m"]),  # type: ignore[arg-type]
         "cpu_s": time.process_time() - started,
     }
 
@@ -141,31 +143,41 @@ class Prediction:
 
     controller: str
     flights: int
+    """Flown (not refused)."""
     lost: int
     interval: tuple[float, float]
     rmse_p50: float
     rmse_p95: float
     rows: list[dict[str, Any]] = field(repr=False)
+    refused: str = ""
+    """Why flights were refused before they flew (the reference left the fence), if any."""
 
     @property
     def loss_probability(self) -> float:
         return self.lost / self.flights if self.flights else math.nan
 
     def describe(self) -> str:
+        if not self.flights:
+            return f"{self.controller}: every flight refused before it flew: {self.refused}"
         low, high = self.interval
-        return (
+        said = (
             f"{self.controller}: P(lost control) {self.loss_probability:.3f} "
             f"[{low:.3f}, {high:.3f}] ({self.lost} of {self.flights}); RMSE p50 "
             f"{self.rmse_p50:.4f} m, p95 {self.rmse_p95:.4f} m"
         )
+        return said + (f"; some refused: {self.refused}" if self.refused else "")
 
 
 def summarise(name: str, rows: list[dict[str, Any]]) -> Prediction:
-    lost = sum(bool(r["lost"]) for r in rows)
-    rmse = np.array([r["rmse_m"] for r in rows if not r["lost"]], dtype=float)
+    """Refused flights apart (as the campaigns count them); RMSE over those kept."""
+    flown = [r for r in rows if not r["refused"]]
+    lost = sum(bool(r["lost"]) for r in flown)
+    rmse = np.array([r["rmse_m"] for r in flown if not r["lost"]], dtype=float)
     p50 = float(np.median(rmse)) if len(rmse) else math.nan
     p95 = float(np.percentile(rmse, 95)) if len(rmse) else math.nan
-    return Prediction(name, len(rows), lost, wilson(lost, len(rows)), p50, p95, rows)
+    refused = sorted({r["reason"] for r in rows if r["refused"]})
+    return Prediction(name, len(flown), lost, wilson(lost, len(flown)), p50, p95, rows,
+                      "; ".join(refused))  # fmt: skip
 
 
 def preflight(

@@ -101,3 +101,12 @@ def test_draws_are_the_same_for_a_seed_and_stay_in_their_ranges(tmp_path):
                and abs(d.delay_error) <= 0.01 and d.wind_speed == 0.0 for d in first)  # fmt: skip
     row = fly_draw(mission, PX4, "px4-position", first[0])  # PX4's own controller flies too
     assert not row["lost"] and row["rmse_m"] > 0
+
+
+def test_a_reference_out_of_the_fence_is_refused_not_lost():
+    text = ("[[segment]]\ntype = 'takeoff'\naltitude = 1.0\n"
+            "[[segment]]\ntype = 'goto'\nposition = [10.0, 0.0, -1.0]\n")  # fmt: skip
+    (found,) = preflight(parse_mission(text, "<far>"), PX4, ["cfo-mcpcc"], 2, use_ray=False)
+    assert found.flights == 0 and found.lost == 0
+    assert "every flight refused before it flew" in found.describe()
+    assert "leaves the guard's limits" in found.refused
