@@ -28,10 +28,10 @@ def main() -> None:
     with connect(args.connect, args.mocap, sim=sim, mission="missions/circle.toml",
                  model=args.model, log_dir=args.log_dir) as drone:  # fmt: skip
         drone.takeoff(1.0)
-        drone.circle(radius=0.8, speed=0.5)
+        drone.circle(radius=0.6, speed=0.5)
         # a line out and back along east, sampled at 10 Hz: (t, positions)
-        t = np.linspace(0.0, 8.0, 81)
-        east = 0.6 * np.sin(np.pi * t / 8.0) ** 2
+        t = np.linspace(0.0, 6.0, 61)
+        east = 0.5 * np.sin(np.pi * t / 6.0) ** 2
         positions = np.column_stack([0 * t, east, -1.0 + 0 * t])
         drone.trajectory((t, positions))
         drone.hover(1.0)

@@ -20,6 +20,12 @@ from groundctl.control.types import Reference, Vec
 
 MIN_JERK_PEAK = 1.875
 """Peak speed of a quintic rest-to-rest move over its mean speed."""
+MIN_JERK_ACCEL = 10.0 / math.sqrt(3.0)
+"""Peak acceleration of a quintic rest-to-rest move over distance / duration²."""
+MOVE_ACCEL = 2.0
+"""m/s²: the most a move at a given speed may ask; a short move (a few millimetres from
+where the vehicle stands to a trajectory's first point) at that speed would ask for
+hundreds, and takes longer instead."""
 
 
 def min_jerk(s: float) -> tuple[float, float, float]:
@@ -55,11 +61,14 @@ class Move:
 
     @classmethod
     def at_speed(cls, start: Vec, end: Vec, speed: float, yaw: float = 0.0) -> Move:
-        """A move whose peak speed is ``speed`` m/s; none (no time) for less than a
-        micrometre, whose quintic would ask for a near-infinite acceleration."""
+        """A move whose peak speed is ``speed`` m/s and peak acceleration at most
+        :data:`MOVE_ACCEL`; none (no time) for less than a micrometre."""
         distance = float(np.linalg.norm(end - start))
-        moving = distance > 1e-6
-        return cls(start, end, MIN_JERK_PEAK * distance / speed if moving else 0.0, yaw)
+        if distance <= 1e-6:
+            return cls(start, end, 0.0, yaw)
+        duration = max(MIN_JERK_PEAK * distance / speed,
+                       math.sqrt(MIN_JERK_ACCEL * distance / MOVE_ACCEL))  # fmt: skip
+        return cls(start, end, duration, yaw)
 
 
 @dataclass(frozen=True)

@@ -131,6 +131,9 @@ class _Timed:
         local = self._local(min(max(t, 0.0), self.duration) / k)
         return Reference(local.position, local.velocity / k, local.acceleration / k**2, local.yaw)
 
+    def describe(self) -> str:
+        raise NotImplementedError
+
     def samples(self, rate_hz: float = 100.0) -> tuple[Vec, Vec, Vec, Vec]:
         """Time, position, velocity, acceleration at ``rate_hz`` over the whole file."""
         t = np.linspace(0.0, self.duration, max(2, round(self.duration * rate_hz) + 1))
@@ -189,6 +192,11 @@ class SampledTrajectory(_Timed):
             )
         self._yaw = None if yaw is None else CubicSpline(self.t, np.unwrap(yaw))
         self.start_position = np.asarray(position[0], dtype=np.float64)
+
+    def describe(self) -> str:
+        scale = f", time scale {self.time_scale:g}" if self.time_scale != 1.0 else ""
+        return (f"{self.source}: {len(self.t)} samples over {self.duration:.1f} s{scale}; "
+                f"{self.derivatives}")  # fmt: skip
 
     def _local(self, t: float) -> Reference:
         yaw = 0.0 if self._yaw is None else float(self._yaw(t))
@@ -258,6 +266,11 @@ class PolynomialTrajectory(_Timed):
         self._start_list = self._starts.tolist()
         self.duration = float(self._starts[-1]) * time_scale
         self.start_position = columns[0, 0, :3].copy()
+
+    def describe(self) -> str:
+        scale = f", time scale {self.time_scale:g}" if self.time_scale != 1.0 else ""
+        pieces = f"{len(self._pieces)} polynomial pieces over {self.duration:.1f} s"
+        return f"{self.source}: {pieces} in frame {self.frame}{scale}; {self.derivatives}"
 
     def _local(self, t: float) -> Reference:
         i = min(max(bisect.bisect_right(self._start_list, t) - 1, 0), len(self._pieces) - 1)

@@ -407,6 +407,9 @@ class LiveFlight:
         if self.opts.script is not None:
             tell("feasibility: a script's segments are checked against the geofence as they come")
             return
+        for seg in self.mission.segments:
+            if seg["type"] == "trajectory":
+                tell(f"trajectory {seg['curve'].describe()}")
         sample = self.source.latest()
         start = (0.0, 0.0, 0.0)
         if sample is not None and np.all(np.isfinite(sample.position)):

@@ -46,6 +46,7 @@ def test_a_polynomial_file_flies_with_the_preflight_beside_it(tmp_path: Path) ->
     assert "guard: geofence [-1.60, -3.00, -2.20]..[1.60, 1.00, 0.50] NED m" in err
     assert "preflight cfo-mcpcc: P(lost control) 0.000" in err
     assert "feasibility (the reference against the vehicle's limits):" in err
+    assert "ellipse.csv: 12 polynomial pieces over 12.0 s in frame enu" in err
     (metrics,) = json.loads((tmp_path / "m.json").read_text())
     assert metrics["completed"] and metrics["rmse_m"] < 0.03
     assert 0 < metrics["preflight_rmse_p50_m"] <= metrics["preflight_rmse_p95_m"]

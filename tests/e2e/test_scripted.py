@@ -33,7 +33,8 @@ def test_the_example_script_flies_its_calls_as_one_logged_flight(tmp_path):
     assert "gates passed" in events and "trajectory complete: landing" in events
 
 
-def test_a_segment_out_of_the_fence_is_refused_and_the_flight_goes_on(tmp_path):
+def test_a_segment_out_of_the_fence_is_refused_and_the_flight_goes_on_and_lands(tmp_path):
+    """Leaving the block lands: the script does not call land()."""
     path = tmp_path / "out-and-back.csv"
     t = np.linspace(0.0, 4.0, 41)
     north = 0.5 * np.sin(np.pi * t / 4.0) ** 2
@@ -45,17 +46,11 @@ def test_a_segment_out_of_the_fence_is_refused_and_the_flight_goes_on(tmp_path):
             drone.goto(10.0, 0.0, -1.0)  # circle.toml's geofence is ±3 m
         drone.trajectory(path)
         drone.hover(0.5)
-        result = drone.land()
-    assert result.completed, result.outcome.summary
+    result = drone.result
+    assert result is not None and result.completed, drone.outcome
+    assert drone.phase == "landed"
     assert result.metrics["rmse_m"] < 0.03
     assert drone.t > 4.0  # the file was flown after the refusal
-
-
-def test_leaving_the_block_mid_flight_lands(tmp_path):
-    with connect(sim=True, log_dir=tmp_path) as drone:
-        drone.takeoff(0.6)
-    assert drone.result is not None and drone.result.completed
-    assert drone.phase == "landed"
 
 
 def test_a_move_too_short_to_time_takes_no_time():

@@ -172,3 +172,16 @@ def test_a_mission_names_the_files_error(tmp_path) -> None:
         parse_mission(text + "frame = 'xyz'\n", str(tmp_path / "m.toml"))
     with pytest.raises(MissionError, match="cannot read trajectory"):
         parse_mission(text.replace("bad.csv", "none.csv"), str(tmp_path / "m.toml"))
+
+
+def test_a_short_transfer_takes_the_time_its_acceleration_needs():
+    """2 mm from where the vehicle stands to a file's first point, at 0.5 m/s, would
+    take 7.5 ms and ask for 205 m/s²: it takes 76 ms at 2 m/s² instead."""
+    from groundctl.mission.trajectory import MOVE_ACCEL, Move
+
+    move = Move.at_speed(np.zeros(3), np.array([0.002, 0.0, 0.0]), 0.5)
+    peak = max(abs(move.at(float(t)).acceleration[0])
+               for t in np.linspace(0.0, move.duration, 401))  # fmt: skip
+    assert peak == pytest.approx(MOVE_ACCEL, rel=1e-3)
+    long = Move.at_speed(np.zeros(3), np.array([2.0, 0.0, 0.0]), 0.5)
+    assert long.duration == pytest.approx(1.875 * 2.0 / 0.5)  # the speed decides it
