@@ -243,7 +243,8 @@ class Autopilot:
     def _position_controller(self) -> Any:
         if self.controller is None:
             config = PX4PIDConfig(  # an offboard target's acceleration fed forward, as PX4
-                hover_thrust=self.params["MPC_THR_HOVER"], reference_acceleration=True,
+                hover_thrust=self.params["MPC_THR_HOVER"],
+                reference_acceleration=True,
                 limits=OutputLimits(max_tilt=math.radians(self.params["MPC_TILTMAX_AIR"])),
             )
             self.controller = make_controller("px4-pid", self.model, TICK, config)
