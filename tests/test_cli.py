@@ -172,7 +172,11 @@ def test_tune_prints_its_table_and_writes_a_mission_ready_to_fly(tmp_path, capsy
 
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "tuned.toml"
-    code = main(["tune", str(root / "missions" / "circle.toml"), "--model",
+    short = tmp_path / "circle.toml"  # half a lap: the same search, a quarter of the flying
+    short.write_text(
+        (root / "missions" / "circle.toml").read_text().replace("laps = 2", "laps = 0.5")
+    )
+    code = main(["tune", str(short), "--model",
                  str(root / "missions" / "vehicles" / "px4-sih.toml"), "--controllers",
                  "px4-pid", "--write", str(out)])  # fmt: skip
     printed = capsys.readouterr().out
@@ -182,9 +186,7 @@ def test_tune_prints_its_table_and_writes_a_mission_ready_to_fly(tmp_path, capsy
     assert float(after.split()[0]) <= float(before.split()[-1])
     assert f"wrote {out}: groundctl fly {out}" in printed
     tuned = load_mission(out)
-    assert tuned.config_for("px4-pid") != load_mission(root / "missions/circle.toml").config_for(
-        "px4-pid"
-    )
+    assert tuned.config_for("px4-pid") != load_mission(short).config_for("px4-pid")
     assert "groundctl tune" in out.read_text()
 
 

@@ -42,6 +42,8 @@ from sim_bridge.sim import MocapModel
 
 FLIGHTS = 40
 """Flights per controller by default: a minute's work on two cores."""
+RAY_FROM = 12
+"""Flights below which a plain loop is done before Ray has started its workers."""
 HOVER_THRUST_ERROR = 0.10
 FREQUENCY_ERROR = 0.15
 DELAY_ERROR = 0.010
@@ -191,7 +193,8 @@ def preflight(
     progress: Callable[[int, int], None] | None = None,
 ) -> list[Prediction]:
     """Fly ``flights`` draws per controller; Ray when installed and ``use_ray``
-    (``workers`` CPUs, default every core), else a plain loop."""
+    (``workers`` CPUs, default every core) for :data:`RAY_FROM` flights or more, else a
+    plain loop."""
     if vehicle.attitude_loop is None:
         raise ValueError(f"{vehicle.source}: preflight needs the vehicle file's attitude loop "
                          "(groundctl identify writes it)")  # fmt: skip
@@ -211,7 +214,8 @@ def _run(
     use_ray: bool,
     progress: Callable[[int, int], None] | None,
 ) -> list[dict[str, Any]]:
-    ray = _ray() if use_ray and (workers or os.cpu_count() or 1) > 1 else None
+    parallel = (workers or os.cpu_count() or 1) > 1 and len(jobs) >= RAY_FROM
+    ray = _ray() if use_ray and parallel else None
     if ray is None:
         out = []
         for done, (name, draw) in enumerate(jobs, start=1):

@@ -383,20 +383,20 @@ class LiveFlight:
                 )
                 self.receipts = None
             self.rows.receipts = self.receipts
+        said: list[str] = []  # told here, on the loop: the checks run on a thread
+        try:
+            await asyncio.to_thread(self._check_feasibility, said.append)
+        finally:
+            for text in said:
+                self.tell(text)
         if self.opts.attitude_loop is not None and not self.spec.onboard:
-            said: list[str] = []  # told here, on the loop: the check runs on a thread
+            said = []
             try:
                 await asyncio.to_thread(_check_margins, self.name, self.config, self.model,
                                         self.rate, self.opts, self.source, said.append)  # fmt: skip
             finally:
                 for text in said:
                     self.tell(text)
-        said = []
-        try:
-            await asyncio.to_thread(self._check_feasibility, said.append)
-        finally:
-            for text in said:
-                self.tell(text)
         ticks = "a tick per new pose" if self.mode == "mocap" else f"{self.rate:g} Hz deadlines"
         receipts = "yes" if self.receipts is not None else "none"
         self.tell(f"loop: {ticks}; receipts from the vehicle: {receipts}")

@@ -160,4 +160,7 @@ def test_a_skipped_gate_is_said_and_the_flight_arms(start_bridge: Any, tmp_path:
     assert watch.armed
     (folder,) = flight_folders(tmp_path / "logs")
     events = (folder / "events.log").read_text()
-    assert re.search(r"gate estimate: skipped — FAIL: vehicle − mocap N, E, D = \+0\.2", events)
+    found = re.search(
+        r"gate estimate: skipped — FAIL: vehicle − mocap N, E, D = \+([\d.]+),", events
+    )
+    assert found is not None and abs(float(found.group(1)) - 0.2) < 0.03, events
