@@ -383,9 +383,12 @@ class LiveFlight:
                 )
                 self.receipts = None
             self.rows.receipts = self.receipts
+        # The pose stream measured before the checks: they hold the interpreter for a
+        # second or more, and the stream's rate read after them would be what they left.
+        path = measurement_path(self.opts.position_source, self.source)
         said: list[str] = []  # told here, on the loop: the checks run on a thread
         try:
-            await asyncio.to_thread(self._check_feasibility, said.append)
+            await asyncio.to_thread(self._check_feasibility, path, said.append)
         finally:
             for text in said:
                 self.tell(text)
@@ -393,7 +396,7 @@ class LiveFlight:
             said = []
             try:
                 await asyncio.to_thread(_check_margins, self.name, self.config, self.model,
-                                        self.rate, self.opts, self.source, said.append)  # fmt: skip
+                                        self.rate, self.opts, path, said.append)  # fmt: skip
             finally:
                 for text in said:
                     self.tell(text)
@@ -401,7 +404,9 @@ class LiveFlight:
         receipts = "yes" if self.receipts is not None else "none"
         self.tell(f"loop: {ticks}; receipts from the vehicle: {receipts}")
 
-    def _check_feasibility(self, tell: Callable[[str], None]) -> None:
+    def _check_feasibility(
+        self, path: stability.MeasurementPath, tell: Callable[[str], None]
+    ) -> None:
         """The reference against the vehicle's limits, from where it stands, with the
         predicted tracking; refuse one over a limit unless forced (on a thread)."""
         if self.opts.script is not None:
@@ -414,7 +419,6 @@ class LiveFlight:
         start = (0.0, 0.0, 0.0)
         if sample is not None and np.all(np.isfinite(sample.position)):
             start = (float(sample.position[0]), float(sample.position[1]), 0.0)
-        path = measurement_path(self.opts.position_source, self.source)
         try:
             found = check_feasibility(
                 self.mission, self.model.hover_thrust, self.opts.attitude_loop, [self.name],
@@ -748,13 +752,12 @@ def _check_margins(
     model: KnownModel,
     rate: float,
     opts: FlightOptions,
-    source: MocapSource,
+    path: stability.MeasurementPath,
     tell: Callable[[str], None],
 ) -> None:
     """The stability check before arming: refuse (unless forced) with the margins and a
     gain set that meets them."""
     assert opts.attitude_loop is not None
-    path = measurement_path(opts.position_source, source)
     plant = stability.Plant(model, opts.attitude_loop, rate, path, VelocityFilter)
     report = stability.check(name, config, plant)
     tell(f"stability check: {report.describe()} (pose {path.pose_rate_hz:.2f} Hz, "
