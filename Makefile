@@ -45,7 +45,8 @@ fuzz: install
 # Flights on real PX4 firmware (PX4 SITL with SIH, in a mocap lab): build it as
 # ../shared/px4-sitl/README.md says and set PX4_SITL_ROOTFS. INTEROP_FLIGHTS=1 for a quick
 # pass (about 20 min); the default 5 flights per configuration take about 75 min. Prints one
-# table of every flight and writes docs/interop.md and docs/px4-attitude-bode.png.
+# table of every flight and writes docs/interop.md and docs/px4-attitude-bode.png;
+# INTEROP_DOCS=merge with a -k selection replaces only the rows it flies (marked so).
 interop: install
 	@test -n "$(PX4_SITL_ROOTFS)" || { echo "make interop flies real PX4 SITL: build it (../shared/px4-sitl/README.md) and set PX4_SITL_ROOTFS to its rootfs folder" >&2; exit 2; }
 	GROUNDCTL_INTEROP=1 $(BIN)/python -m pytest tests/interop -p no:cacheprovider -v

@@ -385,7 +385,7 @@ class LiveFlight:
             self.rows.receipts = self.receipts
         # The pose stream measured before the checks: they hold the interpreter for a
         # second or more, and the stream's rate read after them would be what they left.
-        path = measurement_path(self.opts.position_source, self.source)
+        path = await steady_path(self.opts.position_source, self.source)
         said: list[str] = []  # told here, on the loop: the checks run on a thread
         try:
             await asyncio.to_thread(self._check_feasibility, path, said.append)
@@ -731,6 +731,22 @@ def _config_record(
         else [],
         "success": mission.success,
     }
+
+
+async def steady_path(
+    position_source: str, source: MocapSource, settle: float = 0.5, tries: int = 6
+) -> stability.MeasurementPath:
+    """:func:`measurement_path` once the stream's rate holds within 10 % over ``settle``
+    s (at most ``tries`` times): PX4 takes a moment to stream at a rate just asked for
+    (LOCAL_POSITION_NED read at 30 Hz, its default, before the 100 Hz asked came)."""
+    path = measurement_path(position_source, source)
+    for _ in range(tries):
+        await asyncio.sleep(settle)
+        again = measurement_path(position_source, source)
+        if abs(again.pose_rate_hz - path.pose_rate_hz) <= 0.1 * again.pose_rate_hz:
+            return again
+        path = again
+    return path
 
 
 def measurement_path(position_source: str, source: MocapSource) -> stability.MeasurementPath:

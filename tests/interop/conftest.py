@@ -232,5 +232,28 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         "guard held and landed; a flight refused before arming, or taken over by another "
         "station as its test means, is not counted as lost.\n\n"
     )
-    if os.environ.get("INTEROP_DOCS", "1") != "0":  # 0: a part of the suite, not the page
-        (ROOT / "docs" / "interop.md").write_text(header + table + "\n", encoding="utf-8")
+    mode = os.environ.get("INTEROP_DOCS", "1")  # 0: a part of the suite, not the page
+    page = ROOT / "docs" / "interop.md"
+    if mode == "merge" and page.exists():  # this run's rows replace theirs, the rest stay
+        table = merged(page.read_text(encoding="utf-8"), table, time.strftime("%Y-%m-%d %H:%M"))
+    if mode != "0":
+        page.write_text(header + table + "\n", encoding="utf-8")
+
+
+def merged(page: str, table: str, when: str) -> str:
+    """``table``'s rows in place of the page's for the same configuration and controller,
+    marked as flown again at ``when``; the page's other rows kept as they were."""
+
+    def key(row: str) -> tuple[str, str]:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        return cells[0], cells[1]
+
+    fresh = {key(row): row for row in table.splitlines()[2:]}
+    out = table.splitlines()[:2]
+    for row in page.splitlines():
+        if not row.startswith("| ") or row.startswith("| configuration") or row.startswith("|---"):
+            continue
+        again = fresh.pop(key(row), None)
+        out.append(row if again is None else again.rstrip(" |") + f" (flown again {when}) |")
+    out += [row.rstrip(" |") + f" (flown {when}) |" for row in fresh.values()]
+    return "\n".join(out)
