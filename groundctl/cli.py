@@ -75,7 +75,7 @@ def _campaign_command(args: argparse.Namespace) -> int:
         finally:
             store.close()
         print(f"{result.flights} flights: 2 workers / 1 worker = {result.ratio:.2f}× "
-              f"(target ≥ 1.7×); Ray's overhead per flight {result.overhead:+.1%} of the "
+              f"(target ≥ 1.8×); Ray's overhead per flight {result.overhead:+.1%} of the "
               f"plain loop's (target ≤ 10 %); kept in {out}")  # fmt: skip
         return 0
     summary = run_campaign(campaign, out, args.address, args.workers)
@@ -403,6 +403,26 @@ def _preflight(args: argparse.Namespace) -> int:
         rows = [row for p in found for row in p.rows]
         with open(args.json, "w", encoding="utf-8") as out:
             json.dump(rows, out, indent=1)
+    return 0
+
+
+def _profile(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from groundctl.bench.profile import cases, markdown, profile_case, record
+
+    profiles = []
+    for case in cases():
+        found = profile_case(case)
+        profiles.append(found)
+        print(f"{found.case}: {found.factor:.0f}× real time")
+        for part, us in found.parts_us_per_s.items():
+            print(f"  {part:<34} {us:>10,.0f} µs per simulated s")
+    history = Path(args.history)
+    record(history, args.label, profiles)
+    command = f"groundctl profile --label LABEL --history {args.history} --markdown {args.markdown}"
+    Path(args.markdown).write_text(markdown(json.loads(history.read_text()), command))
+    print(f"wrote {args.markdown} ({history})")
     return 0
 
 
@@ -1039,6 +1059,16 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--plain", action="store_true", help="one flight after another, no Ray")
     pre.add_argument("--json", metavar="FILE", help="every flight's draw and result")
     pre.set_defaults(run=_preflight)
+
+    prof = commands.add_parser(
+        "profile",
+        help="where a lockstep flight's time goes, part by part (µs per simulated second); "
+        "kept under a label in a JSON history, written as docs/performance.md",
+    )
+    prof.add_argument("--label", required=True, help="the change this run measures")
+    prof.add_argument("--history", default="docs/performance.json", metavar="FILE")
+    prof.add_argument("--markdown", default="docs/performance.md", metavar="FILE")
+    prof.set_defaults(run=_profile)
 
     lab = commands.add_parser(
         "lab-check",
