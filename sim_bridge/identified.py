@@ -18,9 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundctl.control.attitude_loop import AttitudeLoopModel, LoopChannel
+from groundctl.control.attitude_loop import AttitudeLoopModel, LoopChannel, compiled_channel_step
+from groundctl.control.jit import compiled
 from groundctl.control.rotations import euler_from_quat, quat_from_euler
 from groundctl.control.types import ConfigError, G, KnownModel, Vec, VehicleState
+from groundctl.mission.vehicle_model import VehicleModel
 from sim_bridge.disturbances.wind import ConstantWind, Dryden
 from sim_bridge.sim import LOG_COLUMNS, Setpoint, SimulationLog
 
@@ -57,6 +59,20 @@ class IdentifiedConfig:
     """The loop's delay holds every delay on the way."""
 
 
+def file_vehicle(
+    vehicle: VehicleModel, outer_rate_hz: float, difference: VehicleDifference, seed: int
+) -> IdentifiedVehicle:
+    """The vehicle of a vehicle file (which must have its attitude loop), off it by
+    ``difference``, stepped at the first multiple of the outer loop's rate from 400 Hz."""
+    if vehicle.attitude_loop is None:
+        raise ConfigError(f"{vehicle.source}: no attitude loop (groundctl identify writes it)")
+    steps = max(1, math.ceil(400.0 / outer_rate_hz))
+    config = IdentifiedConfig(
+        vehicle.hover_thrust, vehicle.attitude_loop, difference, outer_rate_hz * steps, seed=seed
+    )
+    return IdentifiedVehicle(config)
+
+
 class _Described:
     """What groundctl and sim-bridge's PX4 are told of the vehicle: its file."""
 
@@ -87,7 +103,9 @@ class IdentifiedVehicle:
         self.thrust = LoopChannel(loop, self.dt_inner, False, 0.0)
         self.drag = np.array([loop.drag, loop.drag, 0.0])
         self.time = 0.0
-        self.steps = 0
+        self.step_index = 0
+        self.poses = np.empty((0, 7))
+        """Per step of the last :meth:`advance`: position (NED) and attitude at its end."""
         self.armed = True
         self.landed = True
         self.max_impact = 0.0
@@ -142,46 +160,108 @@ class IdentifiedVehicle:
         return SimulationLog.from_rows(empty, rows, self.max_impact)
 
     # -- running -------------------------------------------------------------------------
-    def _wind(self) -> Vec:
-        total = np.zeros(3)
-        for source in self.wind.values():
-            total += source.sample(np.array([self.time]))[0]
-        return total
-
     def advance(self, duration: float) -> None:
-        """Run ``duration`` s (whole steps) on the current setpoint."""
-        for _ in range(max(1, round(duration / self.dt_inner))):
-            self._step()
-
-    def _step(self) -> None:
-        dt = self.dt_inner
+        """Run ``duration`` s (whole steps) on the current setpoint; :attr:`poses` holds
+        the position and attitude at the end of each step."""
+        count = max(1, round(duration / self.dt_inner))
+        times: Vec = (self.step_index + np.arange(count, dtype=np.float64)) * self.dt_inner
+        wind = np.zeros((count, 3))
+        for source in self.wind.values():
+            wind += source.sample(times)
+        self.poses = np.empty((count, 7))
         roll_c, pitch_c, yaw, thrust_c = self.command
-        roll, pitch = self.roll.step(roll_c), self.pitch.step(pitch_c)
-        thrust = min(max(self.thrust.step(thrust_c), 0.0), 1.0) if self.armed else 0.0
-        q = quat_from_euler(roll, pitch, yaw)
-        p, v = self.x[0:3], self.x[3:6]
+        self.landed, impact = _advance_identified(
+            *self.roll.arrays(), *self.pitch.arrays(), *self.thrust.arrays(), self.x,
+            roll_c, pitch_c, yaw, thrust_c, self.lift, self.drag, wind, self.dt_inner,
+            self.armed, self.landed, self.poses,
+        )  # fmt: skip
+        self.max_impact = max(self.max_impact, impact)
+        self.step_index += count
+        self.time = self.step_index * self.dt_inner
+
+
+def advance_identified(
+    r_phi_e: Vec,
+    r_gamma_e: Vec,
+    r_phi_l: Vec,
+    r_gamma_l: Vec,
+    r_x: Vec,
+    r_queue: Vec,
+    r_head: Vec,
+    r_work: Vec,
+    p_phi_e: Vec,
+    p_gamma_e: Vec,
+    p_phi_l: Vec,
+    p_gamma_l: Vec,
+    p_x: Vec,
+    p_queue: Vec,
+    p_head: Vec,
+    p_work: Vec,
+    t_phi_e: Vec,
+    t_gamma_e: Vec,
+    t_phi_l: Vec,
+    t_gamma_l: Vec,
+    t_x: Vec,
+    t_queue: Vec,
+    t_head: Vec,
+    t_work: Vec,
+    x: Vec,
+    roll_c: float,
+    pitch_c: float,
+    yaw: float,
+    thrust_c: float,
+    lift: float,
+    drag: Vec,
+    wind: Vec,
+    dt: float,
+    armed: bool,
+    landed: bool,
+    poses: Vec,
+) -> tuple[bool, float]:
+    """``wind.shape[0]`` steps on a held command: the roll, pitch and thrust channels
+    (:func:`~groundctl.control.attitude_loop.channel_step`, their arrays in that order),
+    ``v̇ = −z_b T lift + g e_z − d (v − w)`` integrated exactly for the step's constant
+    acceleration, the ground holding a landed vehicle and catching one that comes down.
+    Returns the landed state and the largest touchdown speed (m/s)."""  # fmt: skip
+    impact = 0.0
+    for k in range(wind.shape[0]):
+        roll = _channel_step(r_phi_e, r_gamma_e, r_phi_l, r_gamma_l, r_x, r_queue, r_head,
+                             r_work, roll_c)  # fmt: skip
+        pitch = _channel_step(p_phi_e, p_gamma_e, p_phi_l, p_gamma_l, p_x, p_queue, p_head,
+                              p_work, pitch_c)  # fmt: skip
+        thrust = 0.0
+        if armed:
+            realised = _channel_step(t_phi_e, t_gamma_e, t_phi_l, t_gamma_l, t_x, t_queue,
+                                     t_head, t_work, thrust_c)  # fmt: skip
+            thrust = min(max(realised, 0.0), 1.0)
+        q = _quat_from_euler(roll, pitch, yaw)
         cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
         cy, sy = math.cos(yaw), math.sin(yaw)
-        body_z = np.array([cr * sp * cy + sr * sy, cr * sp * sy - sr * cy, cr * cp])
-        accel = -body_z * thrust * self.lift + np.array([0.0, 0.0, G])
-        accel -= self.drag * (v - self._wind()) if self.wind else self.drag * v
-        if self.landed and accel[2] >= 0.0:  # on the ground: the ground holds it
-            v[:] = 0.0
-            p[2] = min(p[2], 0.0)
-            self.x[6:10] = quat_from_euler(0.0, 0.0, yaw)
-            self._tick()
-            return
-        self.landed = False
-        p += v * dt + 0.5 * accel * dt * dt
-        v += accel * dt
-        if p[2] >= 0.0 and v[2] > 0.0:  # touched down
-            self.max_impact = max(self.max_impact, float(v[2]))
-            p[2] = 0.0
-            v[:] = 0.0
-            self.landed = True
-        self.x[6:10] = q
-        self._tick()
+        body_z = (cr * sp * cy + sr * sy, cr * sp * sy - sr * cy, cr * cp)
+        accel = np.empty(3)
+        for i in range(3):
+            accel[i] = -body_z[i] * thrust * lift + (G if i == 2 else 0.0)
+            accel[i] -= drag[i] * (x[3 + i] - wind[k, i])
+        if landed and accel[2] >= 0.0:  # on the ground: the ground holds it
+            x[3:6] = 0.0
+            x[2] = min(x[2], 0.0)
+            x[6:10] = _quat_from_euler(0.0, 0.0, yaw)
+        else:
+            landed = False
+            for i in range(3):
+                x[i] += x[3 + i] * dt + 0.5 * accel[i] * dt * dt
+                x[3 + i] += accel[i] * dt
+            if x[2] >= 0.0 and x[5] > 0.0:  # touched down
+                impact = max(impact, x[5])
+                x[2] = 0.0
+                x[3:6] = 0.0
+                landed = True
+            x[6:10] = q
+        poses[k, 0:3] = x[0:3]
+        poses[k, 3:7] = x[6:10]
+    return landed, impact
 
-    def _tick(self) -> None:
-        self.steps += 1
-        self.time = self.steps * self.dt_inner
+
+_channel_step = compiled_channel_step
+_quat_from_euler = compiled(quat_from_euler)
+_advance_identified = compiled(advance_identified)

@@ -60,7 +60,9 @@ MAX_TAIL = 60.0
 class MocapSampler:
     """The true pose sampled per :class:`MocapModel` as the simulation advances, each
     sample arriving ``latency`` after it was taken, velocity from groundctl's own
-    :class:`VelocityFilter`."""
+    :class:`VelocityFilter`. The vehicle records the pose at the end of every inner
+    step of an :meth:`advance` (its ``poses``); :meth:`observe` takes the frames due
+    among them."""
 
     def __init__(self, model: MocapModel, sim: Simulation) -> None:
         self.model = model
@@ -69,24 +71,31 @@ class MocapSampler:
         self.pending: deque[tuple[float, Vec, Vec]] = deque()
         self.arrivals: deque[float] = deque()
         self.next_sample = sim.time
-        self.started = False  # the first frame is never lost: the loop starts on it
-        self.observe(sim)
-        self.started = True
         self.current: PoseSample | None = None
+        truth = sim.state()
+        self._take(sim.time, truth.position, truth.attitude, first=True)
         self._deliver(self.pending.popleft(), sim.time)
 
     def observe(self, sim: Simulation) -> None:
+        """The frames taken during the vehicle's last advance (at the ends of its steps)."""
+        steps = len(sim.poses)
+        start = sim.step_index - steps
+        for k in range(steps):
+            now = (start + k + 1) * sim.dt_inner  # the vehicle's clock at the step's end
+            while now + 1e-9 >= self.next_sample:
+                pose = sim.poses[k]
+                self._take(now, pose[0:3], pose[3:7])
+
+    def _take(self, now: float, position: Vec, attitude: Vec, first: bool = False) -> None:
         m = self.model
-        while sim.time + 1e-9 >= self.next_sample:
-            truth = sim.state()
-            position = truth.position + m.position_noise * self.rng.standard_normal(3)
-            angle = math.radians(m.attitude_noise_deg) * self.rng.standard_normal(3)
-            small = np.array([1.0, angle[0] / 2, angle[1] / 2, angle[2] / 2])
-            attitude = quat_multiply(truth.attitude, small / np.linalg.norm(small))
-            self.next_sample += 1.0 / m.rate_hz
-            if m.dropout and self.started and self.rng.random() < m.dropout:
-                continue  # lost on the way: the next one that arrives is differenced
-            self.pending.append((sim.time, position, attitude))  # stamped when taken
+        noisy = position + m.position_noise * self.rng.standard_normal(3)
+        angle = math.radians(m.attitude_noise_deg) * self.rng.standard_normal(3)
+        small = np.array([1.0, angle[0] / 2, angle[1] / 2, angle[2] / 2])
+        turned = quat_multiply(attitude, small / np.linalg.norm(small))
+        self.next_sample += 1.0 / m.rate_hz
+        if m.dropout and not first and self.rng.random() < m.dropout:
+            return  # lost on the way: the next one that arrives is differenced
+        self.pending.append((now, noisy, turned))  # stamped when taken
 
     def _deliver(self, taken: tuple[float, Vec, Vec], arrived: float) -> None:
         stamp, position, attitude = taken
@@ -314,11 +323,16 @@ def fly(
             phases.append(core.phase)
         if core.trajectory is not None and limit == math.inf and core.phase == Phase.MISSION:
             limit = sim.time + core.trajectory.duration + MAX_TAIL
-        for _ in range(inner_steps):
+        left = inner_steps
+        while left:  # to the next tick, in runs between the autopilot's updates
             if sim.time + 1e-9 >= next_tick:
                 autopilot.tick()
                 next_tick += TICK
-            sim.advance(sim.dt_inner)
+            run = 1
+            while run < left and (sim.step_index + run) * sim.dt_inner + 1e-9 < next_tick:
+                run += 1
+            sim.advance(run * sim.dt_inner)
+            left -= run
             if sampler is not None:
                 sampler.observe(sim)
         if not math.isfinite(float(sim.x.sum())):  # a NaN or inf anywhere sums so

@@ -33,6 +33,7 @@ from sim_bridge.disturbances.wind import (
     ConstantWind,
     Dryden,
     FanJet,
+    UniformSource,
     WindSource,
     WindTunnel,
     spatial_wind,
@@ -86,14 +87,16 @@ def advance_vehicle(
     head: Vec,
     noise: Vec,
     log: Vec,
+    poses: Vec,
     work: Vec,
 ) -> tuple[bool, float]:
     """Run ``log.shape[0]`` inner steps of ``substeps`` RK4 steps each from time ``t0``
     under a fixed setpoint; ``uniform_wind`` has one row per physics step, ``noise`` one
     per inner step (the loop's measurement, with the lag line ``history``/``head``: see
     :func:`sim_bridge.inner.sensors.sense`). Disarmed, the motors get zero throttle and
-    the inner loop waits reset. Returns the landed state and the largest touchdown
-    speed (m/s) seen."""
+    the inner loop waits reset. ``poses`` gets, per step, the body origin's position and
+    attitude at its end (what a mocap frame taken then sees). Returns the landed state
+    and the largest touchdown speed (m/s) seen."""
     dt = dt_inner / substeps
     throttle = np.zeros(4)
     wind = np.zeros(3)
@@ -128,6 +131,8 @@ def advance_vehicle(
             if i == 0:
                 row[C_TENSION] = tension
             impact_max = max(impact_max, impact)
+        poses[k, 0:3] = _origin_position(x, af)
+        poses[k, 3:7] = x[body.QUAT : body.QUAT + 4]
     return landed, impact_max
 
 
@@ -145,12 +150,13 @@ class Setpoint:
 
     def __post_init__(self) -> None:
         q = np.asarray(self.attitude, dtype=np.float64)
-        norm = math.sqrt(float(q @ q)) if q.shape == (4,) else math.nan
+        norm = math.sqrt(sum(v * v for v in q.tolist())) if q.shape == (4,) else math.nan
         if not (abs(norm - 1.0) <= 1e-3):  # also catches NaN and Inf
             raise ConfigError(f"setpoint attitude must be a finite unit quaternion, got {q}")
         if not (math.isfinite(self.thrust) and 0.0 <= self.thrust <= 1.0):
             raise ConfigError(f"setpoint thrust must be in [0, 1], got {self.thrust!r}")
-        if self.body_rates is not None and not np.all(np.isfinite(self.body_rates)):
+        rates = self.body_rates
+        if rates is not None and not math.isfinite(sum(np.asarray(rates, float).tolist())):
             raise ConfigError(f"setpoint body rates must be finite, got {self.body_rates}")
 
     @classmethod
@@ -420,6 +426,11 @@ class Simulation:
         self._pending: list[tuple[float, Setpoint]] = []
         self.setpoint = Setpoint(quat_from_euler(0.0, 0.0, cfg.initial_yaw), 0.0)
         self._rows: list[Vec] = []
+        self._wind_rows: tuple[list[UniformSource], Vec, Vec] | None
+        self._wind_rows = None
+        self.poses = np.empty((0, 7))
+        """Per inner step of the last :meth:`advance`: the body origin's NED position
+        and its attitude quaternion at the step's end."""
 
     # -- setup -------------------------------------------------------------------------
     def _add_wind(self, source: WindSource) -> None:
@@ -429,6 +440,7 @@ class Simulation:
         if any(w.name == source.name for w in self.wind):
             raise ConfigError(f"a wind source named {source.name!r} is already active")
         self.wind.append(source)
+        self._wind_rows = None
 
     def _build_airframe(self) -> Airframe:
         rigid = tuple(p for p in self.payloads.values() if isinstance(p, RigidPayload))
@@ -481,6 +493,7 @@ class Simulation:
             if event.name not in names:
                 raise ConfigError(f"no active wind source {event.name!r} (active: {names})")
             self.wind = [w for w in self.wind if w.name != event.name]
+            self._wind_rows = None
         elif isinstance(event, AttachPayload):
             if event.name in self.payloads:
                 raise ConfigError(f"payload {event.name!r} is already attached")
@@ -545,10 +558,10 @@ class Simulation:
 
     # -- state -------------------------------------------------------------------------
     def origin_position(self) -> Vec:
-        return np.asarray(_origin_position(self.x, self.airframe))
+        return np.asarray(body.origin_at_compiled(self.x, self.airframe.cog))
 
     def origin_velocity(self) -> Vec:
-        return np.asarray(_origin_velocity(self.x, self.airframe))
+        return np.asarray(body.origin_velocity_at_compiled(self.x, self.airframe.cog))
 
     def state(self) -> VehicleState:
         """True body-origin position and velocity (NED) and attitude."""
@@ -586,22 +599,27 @@ class Simulation:
         self._pending.append((self.time + self.config.transport_delay, setpoint))
 
     def _wind_arrays(self, n_physics: int) -> tuple[Vec, Vec, Vec]:
-        dt = self.dt_inner / self.substeps
-        times: Vec = self.time + dt * np.arange(n_physics, dtype=np.float64)
+        """The uniform wind per physics step, and the fans' and tunnels' rows (kept
+        between calls while the sources stay the same)."""
+        if self._wind_rows is None:
+            fans = [s.row() for s in self.wind if isinstance(s, FanJet)]
+            tunnels = [s.row() for s in self.wind if isinstance(s, WindTunnel)]
+            uniform_sources: list[UniformSource] = [
+                s for s in self.wind if not isinstance(s, FanJet | WindTunnel)
+            ]
+            rows = (uniform_sources, np.array(fans).reshape(-1, FAN_COLUMNS),
+                    np.array(tunnels).reshape(-1, TUNNEL_COLUMNS))  # fmt: skip
+            self._wind_rows = rows
+        sources, fan_rows, tunnel_rows = self._wind_rows
         uniform = np.zeros((n_physics, 3))
-        fans, tunnels = [], []
-        for source in self.wind:
-            if isinstance(source, FanJet):
-                fans.append(source.row())
-            elif isinstance(source, WindTunnel):
-                tunnels.append(source.row())
-            else:
+        if sources:
+            dt = self.dt_inner / self.substeps
+            times: Vec = self.time + dt * np.arange(n_physics, dtype=np.float64)
+            for source in sources:
                 uniform += source.sample(times)
-        fan_rows = np.array(fans).reshape(-1, FAN_COLUMNS)
-        tunnel_rows = np.array(tunnels).reshape(-1, TUNNEL_COLUMNS)
         return uniform, fan_rows, tunnel_rows
 
-    def _run_inner_steps(self, count: int) -> None:
+    def _run_inner_steps(self, count: int, poses: Vec) -> None:
         uniform, fans, tunnels = self._wind_arrays(count * self.substeps)
         rows = np.empty((count, LOG_COLUMNS))
         sp = self.setpoint
@@ -612,7 +630,8 @@ class Simulation:
             self.gains, self.inner_state, self.x, self.airframe, fans, tunnels, uniform,
             np.asarray(sp.attitude, dtype=np.float64), float(sp.thrust), rates,
             self.time, self.dt_inner, self.substeps, self.landed, self.armed,
-            self.sensors.history, self.sensors.head, self.sensors.noise(count), rows, self._work,
+            self.sensors.history, self.sensors.head, self.sensors.noise(count), rows, poses,
+            self._work,
         )  # fmt: skip
         self.max_impact = max(self.max_impact, impact)
         self.last_row = rows[-1]
@@ -623,8 +642,11 @@ class Simulation:
 
     def advance(self, duration: float) -> None:
         """Run for ``duration`` s (rounded to inner steps), applying pending setpoints
-        and scheduled events at their inner step."""
+        and scheduled events at their inner step; :attr:`poses` holds the body origin's
+        position and attitude at the end of each of these steps."""
+        begin = self.step_index
         end = self.step_index + round(duration / self.dt_inner)
+        self.poses = np.empty((end - begin, 7))
         while self.step_index < end:
             while self.events and self._step_of(self.events[0][0]) <= self.step_index:
                 self.apply(self.events.pop(0)[1])
@@ -635,7 +657,9 @@ class Simulation:
                 stop = min(stop, max(self._step_of(self.events[0][0]), self.step_index + 1))
             if self._pending:
                 stop = min(stop, max(self._step_of(self._pending[0][0]), self.step_index + 1))
-            self._run_inner_steps(stop - self.step_index)
+            self._run_inner_steps(
+                stop - self.step_index, self.poses[self.step_index - begin : stop - begin]
+            )
 
     def _step_of(self, t: float) -> int:
         return math.ceil(t / self.dt_inner - 1e-9)

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from groundctl.control.jit import compiled
 from groundctl.control.types import ConfigError, Vec
 
 Complex = npt.NDArray[np.complex128]
@@ -100,11 +100,49 @@ class AttitudeLoopModel:
         )
 
 
+def channel_step(
+    phi_early: Vec,
+    gamma_early: Vec,
+    phi_late: Vec,
+    gamma_late: Vec,
+    x: Vec,
+    queue: Vec,
+    head: Vec,
+    work: Vec,
+    command: float,
+) -> float:
+    """One step of a :class:`LoopChannel` (a kernel, :mod:`groundctl.control.jit`): the
+    state ``x`` over the delay's fraction of the step on the oldest queued command, then
+    over the rest of it on the next; ``queue`` is the delay line (a ring, ``head[0]`` its
+    oldest slot), ``work`` scratch of ``x``'s size. Returns the realised value."""
+    i = int(head[0])
+    older = queue[i]
+    queue[i] = command
+    i = (i + 1) % queue.shape[0]
+    head[0] = i
+    newer = queue[i]
+    n = x.shape[0]
+    for r in range(n):
+        acc = 0.0
+        for c in range(n):
+            acc += phi_early[r, c] * x[c]
+        work[r] = acc + gamma_early[r] * older
+    for r in range(n):
+        acc = 0.0
+        for c in range(n):
+            acc += phi_late[r, c] * work[c]
+        x[r] = acc + gamma_late[r] * newer
+    return float(x[0])
+
+
+compiled_channel_step = compiled(channel_step)
+
+
 class LoopChannel:
     """One channel of the attitude loop, exact over each plant step for a command held
     over it (zero-order hold): the rational part's state, fed the command ``delay`` late
     — over a step, the command of ``n + 1`` steps ago for the delay's fraction ``f`` of a
-    step, then that of ``n`` steps ago."""
+    step, then that of ``n`` steps ago (:func:`channel_step`)."""
 
     def __init__(self, model: AttitudeLoopModel, dt: float, tilt: bool, start: float) -> None:
         delay = model.delay if tilt else model.thrust_delay
@@ -123,14 +161,17 @@ class LoopChannel:
         self.late = self._hold(a, b, dt - fraction)
         self.gain, self.length = gain, whole + 1
         self.x = np.zeros(len(b))
-        self.queue: deque[float] = deque()
+        self.work = np.zeros(len(b))
+        self.queue = np.zeros(self.length)
+        self.head = np.zeros(1)
         self.reset(start)
 
     def reset(self, value: float) -> None:
         """At rest on ``value`` commanded for as long as the delay."""
         self.x[:] = 0.0
         self.x[0] = self.gain * value
-        self.queue = deque([value] * self.length)
+        self.queue[:] = value
+        self.head[0] = 0.0
 
     @staticmethod
     def _hold(a: Vec, b: Vec, span: float) -> tuple[Vec, Vec]:
@@ -139,13 +180,15 @@ class LoopChannel:
         phi = expm(a * span)
         return phi, np.linalg.solve(a, (phi - np.eye(len(b))) @ b)
 
-    def step(self, command: float) -> float:
-        """Advance one step with ``command`` issued at its start; the realised value."""
-        self.queue.append(command)
-        older = self.queue.popleft()
+    def arrays(self) -> tuple[Vec, Vec, Vec, Vec, Vec, Vec, Vec, Vec]:
+        """:func:`channel_step`'s arguments but the command: matrices, state, delay line."""
         (phi_e, gamma_e), (phi_l, gamma_l) = self.early, self.late
-        self.x = phi_l @ (phi_e @ self.x + gamma_e * older) + gamma_l * self.queue[0]
-        return float(self.x[0])
+        return phi_e, gamma_e, phi_l, gamma_l, self.x, self.queue, self.head, self.work
+
+    def step(self, command: float) -> float:
+        """Advance one step with ``command`` issued at its start; the realised value
+        (the compiled kernel: the prediction's and the tuner's inner loop)."""
+        return float(compiled_channel_step(*self.arrays(), command))
 
 
 IDEAL = AttitudeLoopModel()

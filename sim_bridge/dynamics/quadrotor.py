@@ -281,17 +281,34 @@ def _project_cable(x: Vec, af: Airframe) -> None:
 _project_cable_c = compiled(_project_cable)
 
 
-def origin_position(x: Vec, af: Airframe) -> Vec:
-    """World position of the body origin (the geometric centre mocap tracks)."""
+def origin_at(x: Vec, cog: Vec) -> Vec:
+    """World position of the body origin (the geometric centre mocap tracks), for the
+    body-frame CoG ``cog``."""
     rot = _rotation(x[QUAT : QUAT + 4])
-    result: Vec = x[POS : POS + 3] - _mv_c(rot, af.cog)
+    result: Vec = x[POS : POS + 3] - _mv_c(rot, cog)
+    return result
+
+
+def origin_velocity_at(x: Vec, cog: Vec) -> Vec:
+    """World velocity of the body origin, for the body-frame CoG ``cog``."""
+    rot = _rotation(x[QUAT : QUAT + 4])
+    result: Vec = x[VEL : VEL + 3] + _mv_c(rot, _cross_c(x[RATE : RATE + 3], -cog))
+    return result
+
+
+origin_at_compiled = compiled(origin_at)
+origin_velocity_at_compiled = compiled(origin_velocity_at)
+
+
+def origin_position(x: Vec, af: Airframe) -> Vec:
+    """:func:`origin_at` the airframe's CoG."""
+    result: Vec = origin_at_compiled(x, af.cog)
     return result
 
 
 def origin_velocity(x: Vec, af: Airframe) -> Vec:
-    """World velocity of the body origin."""
-    rot = _rotation(x[QUAT : QUAT + 4])
-    result: Vec = x[VEL : VEL + 3] + _mv_c(rot, _cross_c(x[RATE : RATE + 3], -af.cog))
+    """:func:`origin_velocity_at` the airframe's CoG."""
+    result: Vec = origin_velocity_at_compiled(x, af.cog)
     return result
 
 

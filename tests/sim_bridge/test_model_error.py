@@ -86,6 +86,7 @@ def test_mocap_dropout_loses_that_share_of_frames_and_never_the_first():
         sampler = MocapSampler(MocapModel(dropout=dropout, seed=3), sim)
         taken = 0
         for _ in range(1200):  # 10 s of 120 Hz frames
+            sim.advance(sim.dt_inner)
             sampler.next_sample = sim.time
             before = len(sampler.pending)
             sampler.observe(sim)
