@@ -32,10 +32,12 @@ from groundctl.control.registry import (
 from groundctl.control.types import ConfigError, G, Vec
 from groundctl.flight.core import FlightPlan
 from groundctl.logs.metrics import tracking_metrics
+from groundctl.mission.vehicle_model import VehicleModel
 from labspec.vehicle import load_vehicle
 from sim_bridge import lockstep
 from sim_bridge.disturbances.payloads import SlungPayload, midpoint_of_motors_1_4
 from sim_bridge.disturbances.wind import WindTunnel
+from sim_bridge.identified import IdentifiedVehicle, VehicleDifference, file_vehicle
 from sim_bridge.inner.attitude import InnerLoopConfig
 from sim_bridge.sim import MocapModel, Setpoint, Simulation, SimulationConfig, SimulationLog
 
@@ -133,6 +135,8 @@ def run_outer(
     model_error: ModelError | None = None,
     mocap: MocapModel | None = None,
     inner_loop: str = "cfo",
+    vehicle_file: VehicleModel | None = None,
+    difference: VehicleDifference | None = None,
 ) -> BenchRun:
     """Fly ``name`` through an outer scenario with the ``gains`` set: ``published``,
     ``mission`` (the file's), or ``tuned`` (``overrides`` from the bounded search);
@@ -140,8 +144,18 @@ def run_outer(
     switches on additions of :data:`~groundctl.control.registry.ADDITIONS`.
     ``model_error`` builds the flown vehicle differently from the one the controller and
     the inner loop (``inner_loop``: ``cfo`` or ``px4``) are told of; ``mocap`` replaces the
-    loopback path's measurement (its seed is ``seed``)."""
+    loopback path's measurement (its seed is ``seed``). With ``vehicle_file`` the flight is
+    on the vehicle that file describes (its identified attitude loop over a point mass,
+    :func:`sim_bridge.identified.file_vehicle`), off it by ``difference``, in place of the
+    mission's 6-DOF vehicle (``model_error`` and ``inner_loop`` are then the 6-DOF's own
+    and must be left at none and ``cfo``)."""
     mission = scenario.mission
+    if vehicle_file is not None and (any(model_error or ()) or inner_loop != "cfo"):
+        raise ConfigError(
+            f"{vehicle_file.source}: a vehicle file's uncertainty is hover_thrust_error, "
+            "loop_frequency_error and loop_delay_error; the 6-DOF model errors and inner loop "
+            "do not apply to it"
+        )
     vehicle = load_vehicle(mission.vehicle)
     flown = vehicle if model_error is None else vehicle.with_errors(*model_error)
     if gains == "mission":
@@ -154,15 +168,19 @@ def run_outer(
         config = dataclasses.replace(config, **variant)
     reading = observer_reading(config)
     rate = mission.rate_hz or controller_spec(name).rate_hz
-    model = vehicle.known_model()
+    model = vehicle.known_model() if vehicle_file is None else vehicle_file.known_model()
     controller = make_controller(name, model, 1.0 / rate, config)
     plan = FlightPlan.for_mission(mission, rate, model.hover_thrust, truncate)
-    sim = Simulation(SimulationConfig(
-        vehicle=flown, design_vehicle=vehicle, inner=InnerLoopConfig(kind=inner_loop),
-        transport_delay=TRANSPORT_DELAY, seed=seed,
-    ))  # fmt: skip
+    sim: Simulation | IdentifiedVehicle
+    if vehicle_file is None:
+        sim = Simulation(SimulationConfig(
+            vehicle=flown, design_vehicle=vehicle, inner=InnerLoopConfig(kind=inner_loop),
+            transport_delay=TRANSPORT_DELAY, seed=seed,
+        ))  # fmt: skip
+    else:
+        sim = file_vehicle(vehicle_file, rate, difference or VehicleDifference(), seed)
     measurement = MocapModel(seed=seed) if mocap is None else dataclasses.replace(mocap, seed=seed)
-    flight = lockstep.fly(sim, controller, plan, measurement)
+    flight = lockstep.fly(sim, controller, plan, measurement)  # type: ignore[arg-type]
     log, outcome = flight.log, flight.outcome
     if outcome.kind == "refused":
         raise ConfigError(f"{scenario.name} with {name}: {outcome.reason}")

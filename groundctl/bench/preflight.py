@@ -37,7 +37,7 @@ from groundctl.logs.metrics import tracking_metrics
 from groundctl.mission.schema import Disturbance, Mission
 from groundctl.mission.vehicle_model import VehicleModel
 from sim_bridge import lockstep
-from sim_bridge.identified import IdentifiedConfig, IdentifiedVehicle, VehicleDifference
+from sim_bridge.identified import VehicleDifference, file_vehicle
 from sim_bridge.sim import MocapModel
 
 FLIGHTS = 40
@@ -116,10 +116,7 @@ def fly_draw(mission: Mission, vehicle: VehicleModel, name: str, draw: Draw) -> 
     plan = FlightPlan.for_mission(mission, rate, model.hover_thrust, disturbances=schedule)
     difference = VehicleDifference(draw.hover_thrust_error, draw.frequency_error,
                                    draw.delay_error)  # fmt: skip
-    steps = max(1, math.ceil(400.0 / rate))
-    config = IdentifiedConfig(vehicle.hover_thrust, vehicle.attitude_loop, difference,
-                              rate * steps, seed=draw.seed)  # fmt: skip
-    sim = IdentifiedVehicle(config)
+    sim = file_vehicle(vehicle, rate, difference, draw.seed)
     controller = make_controller(name, model, 1.0 / rate, mission.config_for(name))
     mocap = MocapModel(position_noise=draw.mocap_noise, dropout=draw.mocap_dropout,
                        seed=draw.seed)  # fmt: skip

@@ -12,6 +12,8 @@ from groundctl.bench.paper import BenchRun, run_outer
 from groundctl.bench.scenarios import Scenario
 from groundctl.control.types import ConfigError
 from groundctl.mission.schema import Disturbance
+from groundctl.mission.vehicle_model import VehicleModel
+from sim_bridge.identified import VehicleDifference
 from sim_bridge.sim import MocapModel
 
 RESULTS: dict[str, str] = {
@@ -92,14 +94,25 @@ def conditions(scenario: Scenario, row: dict[str, Any]) -> Scenario:
 
 
 def fly_row(
-    row: dict[str, Any], scenario: Scenario, overrides: dict[str, Any] | None = None
+    row: dict[str, Any],
+    scenario: Scenario,
+    overrides: dict[str, Any] | None = None,
+    vehicle: VehicleModel | None = None,
 ) -> dict[str, Any]:
     """Fly one campaign row on ``scenario`` (the one its ``scenario`` names), for at most
-    its ``duration``; ``overrides`` are the tuned gains when ``gains`` is ``tuned``.
-    Returns the row with :data:`RESULTS` added."""
+    its ``duration``; ``overrides`` are the tuned gains when ``gains`` is ``tuned``;
+    ``vehicle`` is the vehicle file its ``vehicle`` names (then flown in place of the
+    scenario's 6-DOF vehicle). Returns the row with :data:`RESULTS` added."""
     wall, cpu = time.perf_counter(), time.process_time()
     gains = row["gains"]
+    difference = VehicleDifference(
+        row.get("hover_thrust_error", 0.0),
+        row.get("loop_frequency_error", 0.0),
+        row.get("loop_delay_error", 0.0),
+    )
     try:
+        if row.get("vehicle") and vehicle is None:
+            raise ConfigError(f"the vehicle file {row['vehicle']} was not given to the flight")
         run: BenchRun | None = run_outer(
             conditions(scenario, row),
             row["controller"],
@@ -120,6 +133,8 @@ def fly_row(
                 dropout=row["mocap_dropout"],
             ),
             inner_loop=row["inner_loop"],
+            vehicle_file=vehicle if row.get("vehicle") else None,
+            difference=difference,
         )
         refused = ""
     except ConfigError as err:  # e.g. gains the discretisation refuses at this rate

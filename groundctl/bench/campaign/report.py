@@ -88,6 +88,11 @@ AXES: dict[str, tuple[str, Callable[[dict[str, Any]], float | None]]] = {
     "wind_speed": ("wind speed m/s", lambda r: r["wind_speed"]),
     "payload_mass": ("payload mass kg", lambda r: r["payload_mass"]),
     "model_error": ("thrust-to-weight error (flown / described − 1)", thrust_to_weight_error),
+    "hover_thrust_error": (
+        "hover thrust error (flown / the vehicle file's − 1)",
+        lambda r: r.get("hover_thrust_error") if r.get("vehicle") else None,
+    ),
+    "mocap_dropout": ("mocap frames lost (fraction)", lambda r: r["mocap_dropout"]),
 }
 """What the plots put on x (a row without the factor is left out of that plot)."""
 BINS = 5
@@ -243,18 +248,16 @@ def report(folder: str | Path, plots: Path | None = None) -> tuple[str, list[Pat
     lost = sum(bool(r["lost_control"]) for r in rows)
     runs = runs + _unrecorded_run(rows, runs)
     flown_seconds = sum(r["run_seconds"] for r in runs)
+    flown = sum(r["flights"] for r in runs)
+    rate = f", {3600 * flown / flown_seconds:,.0f} flights an hour" if flown_seconds > 0 else ""
     lines = [
         f"{len(rows)} flights of `{source}` ({lost} lost control), stored in "
-        f"`{Path(folder) / 'flights.duckdb'}`; vehicle: sim-bridge's lockstep simulation "
-        "(sim_bridge.lockstep: the 6-DOF model sim-bridge flies and its model of PX4, "
-        "seen through the loopback path's mocap), not PX4; every flight decided by "
-        "groundctl's flight core, lost control = its guard tripped (then it held and "
-        "landed, in the simulator).",
+        f"`{Path(folder) / 'flights.duckdb'}`; vehicle: {_vehicles(rows)}, not PX4; every "
+        "flight decided by groundctl's flight core, lost control = its guard tripped (then "
+        "it held and landed, in the simulator).",
         "",
-        f"Runs: {len(runs)}, {sum(r['flights'] for r in runs)} flights flown in "
-        f"{flown_seconds / 60:.1f} min of wall time"
-        + (f" ({', '.join(_run_line(r) for r in runs)})" if runs else "")
-        + ".",
+        f"Runs: {len(runs)}, {flown} flights flown in {flown_seconds / 60:.1f} min of wall "
+        f"time{rate}" + (f" ({', '.join(_run_line(r) for r in runs)})" if runs else "") + ".",
         "",
     ]
     lines += _table("## Every flight, per controller and gain set", ordered)
@@ -267,6 +270,24 @@ def report(folder: str | Path, plots: Path | None = None) -> tuple[str, list[Pat
     plot_folder = plots or Path(folder) / "plots"
     paths = [plot_axis(rows, axis, plot_folder) for axis in varying_axes(rows)]
     return "\n".join(lines), paths
+
+
+def _vehicles(rows: list[dict[str, Any]]) -> str:
+    """What the flights flew on: sim-bridge's 6-DOF vehicle, vehicle files, or both."""
+    files = sorted({str(r["vehicle"]) for r in rows if r.get("vehicle")})
+    said = []
+    if any(not r.get("vehicle") for r in rows):
+        said.append(
+            "sim-bridge's lockstep simulation (sim_bridge.lockstep: the 6-DOF model "
+            "sim-bridge flies and its model of PX4, seen through the loopback path's mocap)"
+        )
+    if files:
+        said.append(
+            f"the vehicle file{'s' if len(files) > 1 else ''} {', '.join(files)} "
+            "(sim_bridge.identified: its identified attitude loop over a point mass with its "
+            "drag, sim-bridge's model of PX4 around it, seen through the loopback path's mocap)"
+        )
+    return "; ".join(said)
 
 
 def _unrecorded_run(rows: list[dict[str, Any]], runs: list[dict[str, Any]]) -> list[dict[str, Any]]:

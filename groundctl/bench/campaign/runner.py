@@ -5,6 +5,7 @@ SIGTERM; and the same flights in a plain loop, for the scaling measurement."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -22,6 +23,7 @@ from groundctl.bench.campaign.flight import fly_row
 from groundctl.bench.campaign.spec import Campaign
 from groundctl.bench.campaign.store import ResultStore, StoreError
 from groundctl.bench.scenarios import Scenario
+from groundctl.mission.vehicle_model import VehicleModel
 
 LOCAL_ONLY = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
 """A local Ray as a single-machine instance: its servers bind 127.0.0.1 (Ray otherwise
@@ -59,13 +61,23 @@ def ray_session(address: str | None, workers: int | None) -> Iterator[Any]:
         ray.shutdown()
 
 
+RETRIES = 3
+"""Times Ray flies a flight again whose worker or node died under it (a flight is
+deterministic: a retry flies the same flight); an error a flight raises is not retried."""
+
+
 def _fly_task(
     row: dict[str, Any],
-    scenarios: dict[str, Scenario],
+    inputs: tuple[dict[str, Scenario], dict[str, VehicleModel]],
     overrides: dict[str, Any] | None,
 ) -> dict[str, Any]:
-    result = fly_row(row, scenarios[row["scenario"]], overrides)
-    result["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    import ray
+
+    scenarios, vehicles = inputs
+    vehicle = vehicles.get(row["vehicle"]) if row.get("vehicle") else None
+    result = fly_row(row, scenarios[row["scenario"]], overrides, vehicle)
+    node = ray.get_runtime_context().get_node_id()
+    result["worker"] = f"{socket.gethostname()}:{node[:12]}:{os.getpid()}"
     return result
 
 
@@ -193,6 +205,16 @@ def tuned_overrides(
     return known
 
 
+def _interleaved(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The arms' flights taken in turn (one of each arm, then the next of each), so that a
+    campaign stopped part way has flown every arm alike."""
+    arms: dict[int, list[dict[str, Any]]] = {}
+    for row in rows:
+        arms.setdefault(row["arm"], []).append(row)
+    turns = itertools.zip_longest(*arms.values())
+    return [row for turn in turns for row in turn if row is not None]
+
+
 @dataclass(frozen=True)
 class RunSummary:
     total: int
@@ -226,7 +248,7 @@ def run_campaign(
             )
         rows = campaign.rows()
         done = store.done()
-        todo = [r for r in rows if r["flight_id"] not in done]
+        todo = _interleaved([r for r in rows if r["flight_id"] not in done])
         before = len(rows) - len(todo)
         tell(
             f"campaign {campaign.name}: {len(rows)} flights, {before} stored, "
@@ -281,8 +303,8 @@ def _dispatch(
     stop_after: int | None,
     stop: _StopRequest,
 ) -> None:
-    task = ray.remote(num_cpus=1, max_retries=0)(_fly_task)
-    scenarios = ray.put(campaign.scenarios)
+    task = ray.remote(num_cpus=1, max_retries=RETRIES)(_fly_task)
+    scenarios = ray.put((campaign.scenarios, campaign.vehicles))
     queue = iter(todo)
     pending: list[Any] = []
     try:
@@ -347,11 +369,16 @@ def measure_scaling(
 ) -> Scaling:
     """Time the same ``count`` flights serially and on Ray with 1 and 2 workers."""
     rows = sample_rows(campaign, count)
-    scenarios = campaign.scenarios
-    fly_row(rows[0], scenarios[rows[0]["scenario"]])  # compile, import
+    inputs = (campaign.scenarios, campaign.vehicles)
+
+    def fly(row: dict[str, Any]) -> None:
+        vehicle = campaign.vehicles.get(row["vehicle"]) if row.get("vehicle") else None
+        fly_row(row, campaign.scenarios[row["scenario"]], None, vehicle)
+
+    fly(rows[0])  # compile, import
     started = time.perf_counter()
     for row in rows:
-        fly_row(row, scenarios[row["scenario"]])
+        fly(row)
     serial = len(rows) / (time.perf_counter() - started)
     tell(f"plain loop: {serial:.3f} flights/s")
     rates: dict[int, float] = {}
@@ -360,7 +387,7 @@ def measure_scaling(
         began = time.perf_counter()
         with ray_session(None, workers) as ray:
             task = ray.remote(num_cpus=1, max_retries=0)(_fly_task)
-            shared = ray.put(scenarios)
+            shared = ray.put(inputs)
             # warm every worker (start, imports, compilation) before the clock starts
             ray.get([task.remote(rows[0], shared, None) for _ in range(2 * workers)])
             startup[workers] = time.perf_counter() - began

@@ -39,8 +39,9 @@ from typing import Any
 import numpy as np
 
 from groundctl.bench.scenarios import SCENARIO_DIR, Scenario, load_scenario
-from groundctl.control.registry import CONTROLLERS
+from groundctl.control.registry import FLIGHT_CONTROLLERS
 from groundctl.mission.schema import FieldReader, MissionError, read_tables
+from groundctl.mission.vehicle_model import VehicleModel, load_vehicle_model
 
 CAMPAIGN_DIR = Path(__file__).resolve().parents[3] / "missions" / "campaigns"
 SAMPLINGS = ("grid", "latin-hypercube", "random")
@@ -63,6 +64,10 @@ class Factor:
     low: float = -math.inf
     high: float = math.inf
     choices: tuple[str, ...] = ()
+    keyed_at_default: bool = True
+    """Part of a flight's identity (:func:`flight_id`) even at its default: the factors a
+    campaign had from the start. One added later enters it only when set, so the flights
+    stored before it keep their identity."""
 
 
 FACTORS: dict[str, Factor] = {
@@ -75,7 +80,11 @@ FACTORS: dict[str, Factor] = {
             "an outer scenario of missions/paper, or a mission file relative to the campaign file",
         ),
         Factor(
-            "controller", "choice", None, "the outer-loop controller", choices=tuple(CONTROLLERS)
+            "controller",
+            "choice",
+            None,
+            "the outer-loop controller",
+            choices=tuple(FLIGHT_CONTROLLERS),
         ),
         Factor("gains", "choice", "published", "gain set", choices=GAIN_SETS),
         Factor(
@@ -133,6 +142,41 @@ FACTORS: dict[str, Factor] = {
         Factor("mocap_noise", "number", 0.0003, "m position noise per axis (σ)", 0.0, 0.05),
         Factor("mocap_latency", "number", 0.005, "s from exposure to the loop", 0.0, 0.1),
         Factor("mocap_dropout", "number", 0.0, "probability a frame is lost", 0.0, 0.9),
+        Factor(
+            "vehicle",
+            "file",
+            None,
+            "a vehicle file (relative to the campaign file): fly its identified attitude loop "
+            "over a point mass instead of the scenario's 6-DOF vehicle",
+            keyed_at_default=False,
+        ),
+        Factor(
+            "hover_thrust_error",
+            "number",
+            0.0,
+            "vehicle file: fraction the true hover thrust is off the file's",
+            -0.5,
+            0.5,
+            keyed_at_default=False,
+        ),
+        Factor(
+            "loop_frequency_error",
+            "number",
+            0.0,
+            "vehicle file: fraction the attitude loop's natural frequency is off",
+            -0.5,
+            0.5,
+            keyed_at_default=False,
+        ),
+        Factor(
+            "loop_delay_error",
+            "number",
+            0.0,
+            "vehicle file: s added to the attitude loop's delay",
+            -0.05,
+            0.05,
+            keyed_at_default=False,
+        ),
     )
 }
 REQUIRED = ("scenario", "controller")
@@ -168,6 +212,8 @@ class Campaign:
     arms: list[dict[str, Setting]]
     scenarios: dict[str, Scenario] = field(repr=False)
     """Each arm's scenario, loaded (by the name its rows carry)."""
+    vehicles: dict[str, VehicleModel] = field(default_factory=dict, repr=False)
+    """The vehicle files the rows name, loaded (by the name the rows carry)."""
 
     def rows(self) -> list[dict[str, Any]]:
         """Every flight of the campaign, in a fixed order: its factors, ``seed``,
@@ -182,7 +228,9 @@ class Campaign:
 def flight_id(row: dict[str, Any]) -> str:
     """A flight's identity: its factors, seed and (if the campaign cuts flights short)
     duration; nothing else."""
-    key = {name: row[name] for name in FACTORS} | {"seed": row["seed"]}
+    key = {name: row.get(name, f.default) for name, f in FACTORS.items()
+           if f.keyed_at_default or row.get(name, f.default) != f.default}  # fmt: skip
+    key["seed"] = row["seed"]
     if row["duration"] is not None:
         key["duration"] = row["duration"]
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
@@ -246,6 +294,10 @@ def _setting(reader: FieldReader, table: str, index: int, key: str, value: Any) 
     factor = FACTORS[key]
 
     def one(v: Any) -> Any:
+        if factor.kind == "file":
+            if not isinstance(v, str) or not v.endswith(".toml"):
+                raise reader.fail(f"must be a .toml file, got {v!r}", key, table, index)
+            return v
         if factor.kind == "choice":
             if not isinstance(v, str):
                 raise reader.fail(f"must be a name, got {v!r}", key, table, index)
@@ -304,6 +356,19 @@ def _scenario(reader: FieldReader, name: str, folder: Path, table: str, index: i
     return scenario
 
 
+def _vehicle_file(
+    reader: FieldReader, name: str, folder: Path, table: str, index: int
+) -> VehicleModel:
+    try:
+        vehicle = load_vehicle_model(folder / name)
+    except (MissionError, OSError) as err:
+        raise reader.fail(f"{name}: {err}", "vehicle", table, index) from None
+    if vehicle.attitude_loop is None:
+        raise reader.fail(f"{name} has no [attitude_loop] (groundctl identify writes it)",
+                          "vehicle", table, index)  # fmt: skip
+    return vehicle
+
+
 def parse_campaign(text: str, source: str = "<campaign>", folder: Path | None = None) -> Campaign:
     """Validate a campaign file's text; raises :class:`MissionError` naming the field."""
     reader, data = read_tables(text, source, {"campaign", "factors", "arm"})
@@ -337,6 +402,7 @@ def parse_campaign(text: str, source: str = "<campaign>", folder: Path | None = 
         raise reader.fail("arms are [[arm]] tables", "arm")
     arms: list[dict[str, Setting]] = []
     scenarios: dict[str, Scenario] = {}
+    vehicles: dict[str, VehicleModel] = {}
     folder = folder or Path(".")
     for i, arm_data in enumerate(arms_data):
         reader.only("arm", arm_data, set(FACTORS), i)
@@ -352,6 +418,11 @@ def parse_campaign(text: str, source: str = "<campaign>", folder: Path | None = 
         for name in names:
             if name not in scenarios:
                 scenarios[name] = _scenario(reader, name, folder, table, index)
+        files = arm.get("vehicle")
+        for name in files.values if isinstance(files, Levels) else (files,) if files else ():
+            if name not in vehicles:
+                where = ("arm", i) if "vehicle" in arm_data else ("factors", 0)
+                vehicles[name] = _vehicle_file(reader, name, folder, *where)
         arms.append(arm)
     campaign = Campaign(
         str(meta["name"]),
@@ -365,6 +436,7 @@ def parse_campaign(text: str, source: str = "<campaign>", folder: Path | None = 
         duration,
         arms,
         scenarios,
+        vehicles,
     )
     if not campaign.rows():
         raise reader.fail("no flights", "", "campaign")

@@ -18,7 +18,7 @@ from groundctl.bench.campaign.spec import FACTORS
 DATABASE = "flights.duckdb"
 TEXT_RESULTS = ("status", "reason", "observer_input", "gains_flown", "phases", "events")
 COLUMNS: dict[str, str] = {
-    **{name: "VARCHAR" if f.kind == "choice" else "DOUBLE" for name, f in FACTORS.items()},
+    **{name: "DOUBLE" if f.kind == "number" else "VARCHAR" for name, f in FACTORS.items()},
     "seed": "BIGINT",
     "duration": "DOUBLE",
     "arm": "INTEGER",
