@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import sys
@@ -10,6 +11,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import replace
+from pathlib import Path
 from types import FrameType
 
 from groundctl.control.types import ConfigError
@@ -20,6 +22,10 @@ from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet, WindSourc
 from sim_bridge.inner.attitude import InnerLoopConfig
 from sim_bridge.mocap.server import MocapOptions
 from sim_bridge.sim import Payload, SimulationConfig
+
+VEHICLE_NICENESS = -10
+"""sim-bridge's default niceness: a simulated vehicle keeps real time only if the flight's
+other programs and the machine's other work cannot starve it."""
 
 SCENARIOS = {
     "calm": "no wind, no payload",
@@ -200,6 +206,12 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument(
         "--start", type=_triple, default=(0.0, 0.0, 0.0), metavar="N,E,D", help="on the ground"
     )
+    _add_running_arguments(parser, links)
+    return parser
+
+
+def _add_running_arguments(parser: argparse.ArgumentParser, links: argparse._ArgumentGroup) -> None:
+    """The "running" group, a lab's set-up gone wrong, and the setpoint receipts link."""
     run = parser.add_argument_group("running")
     run.add_argument(
         "--speed", type=number(0.05, 100.0), default=1.0, help="× real time (default: 1)"
@@ -245,10 +257,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--nice",
         type=_niceness,
-        default=0,
+        default=VEHICLE_NICENESS,
         metavar="N",
-        help="run N steps below normal priority, 0-19 (groundctl --sim runs it at its own "
-        "priority: niced, it falls behind real time when other programs load the cores)",
+        help=f"run at niceness N, -20-19 (default {VEHICLE_NICENESS}: above other programs, "
+        "as a vehicle has a processor of its own and PX4 SITL runs its tasks at real-time "
+        "priorities; a simulated vehicle starved by other work on the cores falls behind real "
+        "time and the flight loses control; raising needs root or CAP_SYS_NICE, without it "
+        "sim-bridge says so and runs at its own priority)",
     )
     links.add_argument(
         "--setpoint-receipts",
@@ -257,7 +272,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="send each attitude setpoint's and command's arrival time there (groundctl "
         "--sim logs setpoint → vehicle latency with it; a test sees what reached the vehicle)",
     )
-    return parser
 
 
 def _niceness(text: str) -> int:
@@ -265,9 +279,29 @@ def _niceness(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if not 0 <= value <= 19:
-        raise argparse.ArgumentTypeError(f"{value} is outside 0-19")
+    if not -20 <= value <= 19:
+        raise argparse.ArgumentTypeError(f"{value} is outside -20-19")
     return value
+
+
+def _set_niceness(value: int) -> None:
+    """Run every thread at niceness ``value`` (Linux keeps one per thread: the ones the
+    imports started too; threads started later inherit it); if the system refuses a
+    raise, say so and carry on at the current priority."""
+    current = os.getpriority(os.PRIO_PROCESS, 0)
+    tasks = Path("/proc/self/task")
+    threads = [int(t.name) for t in tasks.iterdir()] if tasks.is_dir() else [0]
+    try:
+        for thread in threads:
+            with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
+                os.setpriority(os.PRIO_PROCESS, thread, value)
+    except PermissionError:
+        print(
+            f"sim-bridge: runs at niceness {current}, not {value} (raising it needs root or "
+            "CAP_SYS_NICE): other programs loading the cores can make it fall behind real time",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 def _loopback_address(text: str) -> tuple[str, int]:
@@ -394,10 +428,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return px4_lab(argv[1:])
     args = build_parser().parse_args(argv)
+    _set_niceness(args.nice)
     if args.parent_pid is not None:
         _watch_owner(args.parent_pid)
-    if args.nice:
-        os.nice(args.nice)
     print(
         "sim-bridge: preparing the simulator (the first run on a machine compiles it)",
         file=sys.stderr,

@@ -73,10 +73,10 @@ class SimBridgeLink:
 def sim_bridge(
     vehicle: str, mocap: bool = True, inner: str = "cfo", owner_pid: int | None = None
 ) -> Iterator[SimBridgeLink]:
-    """sim-bridge in loopback with this vehicle and ``inner`` loop, at groundctl's own
-    priority: it stands for a vehicle with a processor of its own, and niced below other
-    work on a loaded 2-core machine it fell behind real time and the flight lost control
-    (its sockets and mocap thread sleep, so it takes no core it does not need). With
+    """sim-bridge in loopback with this vehicle and ``inner`` loop, which raises its own
+    priority (it stands for a vehicle with a processor of its own: starved by other work
+    on a loaded 2-core machine it fell behind real time and the flight lost control; its
+    sockets and mocap thread sleep, so it takes no core it does not need). With
     ``mocap`` the vehicle fuses the NatNet pose groundctl forwards (EKF2_EV_CTRL 3). It
     stops by itself as soon as ``owner_pid`` (default: this process) has ended, even by
     SIGKILL."""

@@ -64,7 +64,7 @@ class Bridge:
 
 @pytest.fixture
 def start_bridge(tmp_path: Path) -> Iterator[Callable[..., Bridge]]:
-    """sim-bridge processes as ``groundctl --sim`` starts them (below groundctl's
+    """sim-bridge processes as ``groundctl --sim`` starts them (at their own raised
     priority), stopped with SIGINT after the test."""
     bridges: list[Bridge] = []
 

@@ -2,8 +2,9 @@
 the circle on both tick paths, the guard (mocap loss, geofence), Ctrl-C and SIGKILL.
 
 Bounds come from measurements, not hopes. The circle's RMSE bound for CFO-MCPCC is
-0.03 m: loopback runs over the CFO inner loop measure 3–4 mm with the circle's gains; the
-margin covers this kind of VM, where every process stalls for up to ~220 ms now and then.
+0.03 m: loopback runs over the CFO inner loop measure 3–4 mm with the circle's gains, also
+with both cores kept busy by other programs (sim-bridge runs above them); the margin covers
+this kind of VM, where every process stalls for up to ~220 ms now and then.
 
 cfo-mcpcc also flies over sim-bridge's PX4 loop on PX4 SIH's airframe, the one that
 reproduces PX4 SITL's attitude response (docs/px4-attitude-bode.png): a controller that
