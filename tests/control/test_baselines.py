@@ -178,7 +178,7 @@ def test_nlmpc_solution_satisfies_the_box_qp_optimality_conditions():
 
 
 def test_px4_constrain_xy_prioritises_the_position_term():
-    np.testing.assert_allclose(constrain_xy(np.array([1.0, 0]), np.array([0, 1.0]), 5), [1, 1])
-    np.testing.assert_allclose(constrain_xy(np.array([6.0, 0]), np.array([0, 1.0]), 5), [5, 0])
-    out = constrain_xy(np.array([3.0, 0]), np.array([0, 10.0]), 5)
+    np.testing.assert_allclose(constrain_xy((1.0, 0.0), (0.0, 1.0), 5), [1, 1])
+    np.testing.assert_allclose(constrain_xy((6.0, 0.0), (0.0, 1.0), 5), [5, 0])
+    out = constrain_xy((3.0, 0.0), (0.0, 10.0), 5)
     np.testing.assert_allclose(out, [3, 4])

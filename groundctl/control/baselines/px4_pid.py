@@ -33,7 +33,6 @@ from groundctl.control.types import (
     OuterLoopOutput,
     OutputLimits,
     Reference,
-    Vec,
     VehicleState,
 )
 
@@ -168,20 +167,23 @@ class HoverThrustEKF:
         return self.hover
 
 
-def constrain_xy(first: Vec, second: Vec, limit: float) -> Vec:
+def constrain_xy(
+    first: tuple[float, float], second: tuple[float, float], limit: float
+) -> tuple[float, float]:
     """PX4 ``ControlMath::constrainXY``: ``first + s·second`` with the largest
     ``s ∈ [0, 1]`` that keeps the norm ≤ ``limit``; ``first`` alone is scaled to the limit."""
-    total = first + second
-    if float(np.hypot(*total)) <= limit:
-        return total
-    if float(np.hypot(*first)) >= limit:
-        return first / float(np.hypot(*first)) * limit
+    (fx, fy), (sx, sy) = first, second
+    if math.hypot(fx + sx, fy + sy) <= limit:
+        return fx + sx, fy + sy
+    first_norm = math.hypot(fx, fy)
+    if first_norm >= limit:
+        return fx / first_norm * limit, fy / first_norm * limit
     # |first + s·second| = limit, s ∈ (0, 1)
-    a = float(second @ second)
-    b = 2.0 * float(first @ second)
-    c = float(first @ first) - limit * limit
-    s = (-b + math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
-    return first + s * second
+    a = sx * sx + sy * sy
+    b = 2.0 * (fx * sx + fy * sy)
+    c = fx * fx + fy * fy - limit * limit
+    k = (-b + math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+    return fx + k * sx, fy + k * sy
 
 
 class PX4PIDPositionController(OuterLoop):
@@ -193,121 +195,117 @@ class PX4PIDPositionController(OuterLoop):
         self.g = model.gravity
         self.hover = config.hover_thrust
         self.hte = HoverThrustEKF(config, model.gravity)
-        self.pos_p = np.array([config.xy_p, config.xy_p, config.z_p])
-        self.vel_p = np.array([config.xy_vel_p, config.xy_vel_p, config.z_vel_p])
-        self.vel_i = np.array([config.xy_vel_i, config.xy_vel_i, config.z_vel_i])
-        self.vel_d = np.array([config.xy_vel_d, config.xy_vel_d, config.z_vel_d])
-        self.vel_int = np.zeros(3)
-        self.vel_dot = np.zeros(3)
-        self.prev_velocity = np.zeros(3)
+        self.vel_int = (0.0, 0.0, 0.0)
+        self.vel_dot = (0.0, 0.0, 0.0)
+        self.prev_velocity = (0.0, 0.0, 0.0)
         self.prev_thrust_up = 0.0
-        self.acc_sp = np.zeros(3)
+        self.acc_sp = (0.0, 0.0, 0.0)
         self.f_hat = np.full(3, np.nan)
         self.in_air = True
         """PX4's land detector (:meth:`land_detector`): the hover-thrust estimator only
         learns in the air (on the ground the thrust holds nothing up)."""
 
     def reset(self, state: VehicleState, reference: Reference) -> None:
-        self.vel_int = np.zeros(3)
-        self.vel_dot = np.zeros(3)
-        self.prev_velocity = state.velocity.copy()
+        self.vel_int = (0.0, 0.0, 0.0)
+        self.vel_dot = (0.0, 0.0, 0.0)
+        vx, vy, vz = state.velocity.tolist()
+        self.prev_velocity = (vx, vy, vz)
         self.prev_thrust_up = 0.0
-        self.acc_sp = np.zeros(3)
+        self.acc_sp = (0.0, 0.0, 0.0)
         self.hover = self.config.hover_thrust
         self.hte = HoverThrustEKF(self.config, self.g)
 
-    def _update_hover_thrust(self, dt: float, state: VehicleState) -> None:
+    def _update_hover_thrust(self, dt: float, vx: float, vy: float, vz: float) -> None:
         """Run the estimator (once a thrust has been commanded, below its speed gates) and
         hand the new hover thrust to the controller the way PX4's ``updateHoverThrust``
         does, shifting the vertical integrator so the thrust output does not jump.
 
         PX4 also gates the estimator on its land detector: :attr:`in_air`."""
-        cfg, v = self.config, state.velocity
+        cfg = self.config
         commanded = self.prev_thrust_up > 0.0 and self.in_air
-        slow = math.hypot(v[0], v[1]) < cfg.hte_vxy_thr and abs(v[2]) < cfg.hte_vz_thr
+        slow = math.hypot(vx, vy) < cfg.hte_vxy_thr and abs(vz) < cfg.hte_vz_thr
         if not (cfg.hover_thrust_estimator and commanded and slow):
             return
-        new = self.hte.update(dt, -float(self.vel_dot[2]), self.prev_thrust_up)
-        g = self.g
-        self.vel_int[2] += (self.acc_sp[2] - g) * self.hover / new + g - self.acc_sp[2]
+        new = self.hte.update(dt, -self.vel_dot[2], self.prev_thrust_up)
+        g, az = self.g, self.acc_sp[2]
+        ix, iy, iz = self.vel_int
+        self.vel_int = (ix, iy, iz + ((az - g) * self.hover / new + g - az))
         self.hover = new
-
-    def _velocity_setpoint(self, state: VehicleState, reference: Reference) -> Vec:
-        cfg = self.config
-        from_position = (reference.position - state.position) * self.pos_p
-        vel_sp = np.empty(3)
-        vel_sp[:2] = constrain_xy(from_position[:2], reference.velocity[:2], cfg.xy_vel_max)
-        vel_sp[2] = min(
-            max(from_position[2] + reference.velocity[2], -cfg.z_vel_max_up), cfg.z_vel_max_down
-        )
-        return vel_sp
 
     def land_detector(self, in_air: bool) -> None:
         self.in_air = in_air
 
     def command(self, dt: float, state: VehicleState, reference: Reference) -> OuterLoopOutput:
+        """One tick on Python floats (the port's vectors are 3 numbers: numpy's per-call
+        cost was most of a tick)."""
         cfg, lim, g = self.config, self.config.limits, self.g
         alpha = dt / (dt + 1.0 / (2.0 * math.pi * cfg.vel_deriv_cutoff_hz))
-        raw_dot = (state.velocity - self.prev_velocity) / dt
-        self.vel_dot = self.vel_dot + alpha * (raw_dot - self.vel_dot)
-        self.prev_velocity = state.velocity.copy()
-        self._update_hover_thrust(dt, state)
+        vx, vy, vz = state.velocity.tolist()
+        (pvx, pvy, pvz), (dx, dy, dz) = self.prev_velocity, self.vel_dot
+        dx += alpha * ((vx - pvx) / dt - dx)
+        dy += alpha * ((vy - pvy) / dt - dy)
+        dz += alpha * ((vz - pvz) / dt - dz)
+        self.vel_dot, self.prev_velocity = (dx, dy, dz), (vx, vy, vz)
+        self._update_hover_thrust(dt, vx, vy, vz)
         hover = self.hover
 
-        vel_sp = self._velocity_setpoint(state, reference)
-        vel_error = vel_sp - state.velocity
-        feedforward = reference.acceleration if cfg.reference_acceleration else 0.0
-        acc_sp = feedforward + vel_error * self.vel_p + self.vel_int
-        acc_sp = acc_sp - self.vel_dot * self.vel_d
+        # Position P, the velocity feed-forward limited behind it.
+        (rx, ry, rz), (px, py, pz) = reference.position.tolist(), state.position.tolist()
+        rvx, rvy, rvz = reference.velocity.tolist()
+        fz = (rz - pz) * cfg.z_p
+        sx, sy = constrain_xy(((rx - px) * cfg.xy_p, (ry - py) * cfg.xy_p), (rvx, rvy),
+                              cfg.xy_vel_max)  # fmt: skip
+        sz = min(max(fz + rvz, -cfg.z_vel_max_up), cfg.z_vel_max_down)
+        ex, ey, ez = sx - vx, sy - vy, sz - vz
+        fx, fy, fz = reference.acceleration.tolist() if cfg.reference_acceleration else (0.0,) * 3
+        ix, iy, iz = self.vel_int
+        ax = fx + ex * cfg.xy_vel_p + ix - dx * cfg.xy_vel_d
+        ay = fy + ey * cfg.xy_vel_p + iy - dy * cfg.xy_vel_d
+        az = fz + ez * cfg.z_vel_p + iz - dz * cfg.z_vel_d
 
         # _accelerationControl: body z from the horizontal acceleration, hover-scaled thrust.
-        body_z = np.array([-acc_sp[0], -acc_sp[1], g])
-        body_z = body_z / float(np.linalg.norm(body_z))
-        horizontal, tilt_limited = limit_tilt(body_z[:2], lim.max_tilt)
-        body_z = np.array(
-            [
-                horizontal[0],
-                horizontal[1],
-                math.sqrt(max(0.0, 1.0 - float(horizontal @ horizontal))),
-            ]
-        )
-        collective = (acc_sp[2] * (hover / g) - hover) / body_z[2]
+        norm = math.sqrt(ax * ax + ay * ay + g * g)
+        bx, by = -ax / norm, -ay / norm
+        horizontal, tilt_limited = limit_tilt(np.array((bx, by)), lim.max_tilt)
+        bx, by = horizontal.tolist()
+        bz = math.sqrt(max(0.0, 1.0 - (bx * bx + by * by)))
+        collective = (az * (hover / g) - hover) / bz
         thrust_limited = collective > -lim.thrust_min
         collective = min(collective, -lim.thrust_min)
-        thr_sp = body_z * collective
+        tx, ty, tz = bx * collective, by * collective, bz * collective
 
         # Integrator anti-windup in vertical direction.
-        if (thr_sp[2] >= -lim.thrust_min and vel_error[2] >= 0.0) or (
-            thr_sp[2] <= -lim.thrust_max and vel_error[2] <= 0.0
-        ):
-            vel_error[2] = 0.0
+        if (tz >= -lim.thrust_min and ez >= 0.0) or (tz <= -lim.thrust_max and ez <= 0.0):
+            ez = 0.0
         # Vertical priority with a horizontal margin, then saturate the horizontal part.
-        xy_norm = float(np.hypot(thr_sp[0], thr_sp[1]))
+        xy_norm = math.hypot(tx, ty)
         allocated_xy = min(xy_norm, cfg.thr_xy_margin)
         z_max = math.sqrt(lim.thrust_max**2 - allocated_xy**2)
-        if thr_sp[2] < -z_max:
-            thr_sp[2], thrust_limited = -z_max, True
-        xy_max = math.sqrt(max(0.0, lim.thrust_max**2 - thr_sp[2] ** 2))
+        if tz < -z_max:
+            tz, thrust_limited = -z_max, True
+        xy_max = math.sqrt(max(0.0, lim.thrust_max**2 - tz**2))
         if xy_norm > xy_max:
-            thr_sp[:2] = thr_sp[:2] / xy_norm * xy_max
+            tx, ty = tx / xy_norm * xy_max, ty / xy_norm * xy_max
             thrust_limited = True
         # Tracking anti-windup for the horizontal integrator.
-        produced_xy = thr_sp[:2] * (g / hover)
-        limited_xy = (
-            produced_xy if acc_sp[:2] @ acc_sp[:2] > produced_xy @ produced_xy else acc_sp[:2]
-        )
-        vel_error[:2] -= (2.0 / cfg.xy_vel_p) * (acc_sp[:2] - limited_xy)
-        self.vel_int = self.vel_int + vel_error * self.vel_i * dt
-        self.vel_int[2] = min(abs(self.vel_int[2]), g) * math.copysign(1.0, self.vel_int[2])
+        lx, ly = tx * (g / hover), ty * (g / hover)
+        if ax * ax + ay * ay <= lx * lx + ly * ly:
+            lx, ly = ax, ay
+        ex -= (2.0 / cfg.xy_vel_p) * (ax - lx)
+        ey -= (2.0 / cfg.xy_vel_p) * (ay - ly)
+        iz += ez * cfg.z_vel_i * dt
+        self.vel_int = (ix + ex * cfg.xy_vel_i * dt, iy + ey * cfg.xy_vel_i * dt,
+                        min(abs(iz), g) * math.copysign(1.0, iz))  # fmt: skip
 
-        self.acc_sp = acc_sp
-        self.prev_thrust_up = -float(thr_sp[2])
+        self.acc_sp = (ax, ay, az)
+        self.prev_thrust_up = -tz
         # thrustToAttitude / bodyzToAttitude.
-        magnitude = float(np.linalg.norm(thr_sp))
-        axis = -thr_sp / magnitude
-        roll, pitch = attitude_from_body_z(float(axis[0]), float(axis[1]), reference.yaw)
+        magnitude = math.sqrt(tx * tx + ty * ty + tz * tz)
+        roll, pitch = attitude_from_body_z(-tx / magnitude, -ty / magnitude, reference.yaw)
         setpoint = AttitudeThrustSetpoint(
-            roll, pitch, reference.yaw, magnitude, tilt_limited, bool(thrust_limited)
+            roll, pitch, reference.yaw, magnitude, tilt_limited, thrust_limited
         )
-        internals = OuterLoopInternals(self.f_hat, acc_sp, vel_sp, np.full(3, np.nan))
+        internals = OuterLoopInternals(
+            self.f_hat, np.array(self.acc_sp), np.array((sx, sy, sz)), np.full(3, np.nan)
+        )
         return OuterLoopOutput(setpoint, internals)
