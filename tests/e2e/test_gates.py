@@ -105,7 +105,10 @@ GONE_WRONG = {
     "estimate-3m": (
         ("--estimate-offset", "3,0,0"),
         "estimate",
-        r"N, E, D = \+3\.0\d, [+-]0\.0\d, [+-]0\.0\d m \(3\.0\d\d m, limit 0\.05\)",
+        # 3 m off, to 3 cm: the estimate and the pose it is held against are a few ms
+        # apart (it printed 2.999 m idle, 3.011 m with the cores loaded)
+        r"N, E, D = \+(2\.9\d|3\.0\d), [+-]0\.0\d, [+-]0\.0\d m "
+        r"\((2\.9[7-9]\d|3\.0[0-2]\d) m, limit 0\.05\)",
     ),
     "preflight-fail": (
         ("--preflight-fail", "horizontal position unstable"),
