@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import signal
 import sys
@@ -11,21 +10,17 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import replace
-from pathlib import Path
 from types import FrameType
 
 from groundctl.control.types import ConfigError
 from labspec.arguments import NON_NEGATIVE, PORT, POSITIVE, SEED, number, whole
+from labspec.priority import VEHICLE_NICENESS, set_niceness
 from labspec.vehicle import PRESETS, Vehicle, load_vehicle
 from sim_bridge.disturbances.payloads import RigidPayload, SlungPayload, midpoint_of_motors_1_4
 from sim_bridge.disturbances.wind import ConstantWind, Dryden, FanJet, WindSource, WindTunnel
 from sim_bridge.inner.attitude import InnerLoopConfig
 from sim_bridge.mocap.server import MocapOptions
 from sim_bridge.sim import Payload, SimulationConfig
-
-VEHICLE_NICENESS = -10
-"""sim-bridge's default niceness: a simulated vehicle keeps real time only if the flight's
-other programs and the machine's other work cannot starve it."""
 
 SCENARIOS = {
     "calm": "no wind, no payload",
@@ -262,8 +257,8 @@ def _add_running_arguments(parser: argparse.ArgumentParser, links: argparse._Arg
         help=f"run at niceness N, -20-19 (default {VEHICLE_NICENESS}: above other programs, "
         "as a vehicle has a processor of its own and PX4 SITL runs its tasks at real-time "
         "priorities; a simulated vehicle starved by other work on the cores falls behind real "
-        "time and the flight loses control; raising needs root or CAP_SYS_NICE, without it "
-        "sim-bridge says so and runs at its own priority)",
+        "time and the flight loses control; raising needs root, CAP_SYS_NICE or a nice limit "
+        "(limits.conf), without which sim-bridge says so and runs at its own priority)",
     )
     links.add_argument(
         "--setpoint-receipts",
@@ -282,26 +277,6 @@ def _niceness(text: str) -> int:
     if not -20 <= value <= 19:
         raise argparse.ArgumentTypeError(f"{value} is outside -20-19")
     return value
-
-
-def _set_niceness(value: int) -> None:
-    """Run every thread at niceness ``value`` (Linux keeps one per thread: the ones the
-    imports started too; threads started later inherit it); if the system refuses a
-    raise, say so and carry on at the current priority."""
-    current = os.getpriority(os.PRIO_PROCESS, 0)
-    tasks = Path("/proc/self/task")
-    threads = [int(t.name) for t in tasks.iterdir()] if tasks.is_dir() else [0]
-    try:
-        for thread in threads:
-            with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
-                os.setpriority(os.PRIO_PROCESS, thread, value)
-    except PermissionError:
-        print(
-            f"sim-bridge: runs at niceness {current}, not {value} (raising it needs root or "
-            "CAP_SYS_NICE): other programs loading the cores can make it fall behind real time",
-            file=sys.stderr,
-            flush=True,
-        )
 
 
 def _loopback_address(text: str) -> tuple[str, int]:
@@ -428,7 +403,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return px4_lab(argv[1:])
     args = build_parser().parse_args(argv)
-    _set_niceness(args.nice)
+    refused = set_niceness(args.nice)
+    if refused:
+        print(f"sim-bridge: {refused}", file=sys.stderr, flush=True)
     if args.parent_pid is not None:
         _watch_owner(args.parent_pid)
     print(

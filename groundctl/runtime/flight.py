@@ -53,6 +53,7 @@ from groundctl.mission.schema import Mission, MissionError
 from groundctl.mocap.source import MocapSource, PoseSample
 from groundctl.runtime.timing import DeadlineTimer, PoseTicks
 from labspec.frames import FrameConvention
+from labspec.priority import FLIGHT_NICENESS, raised_priority
 
 SKIPPABLE_GATES = tuple(name for name in GATE_NAMES if name != "reference")
 MAX_CATCH_UP = 5
@@ -324,24 +325,8 @@ class LiveFlight:
     async def run(self) -> FlightResult:
         try:
             self._open()
-            await self._before_arming()
-            watchers = [
-                asyncio.ensure_future(self._watch(self.controls.abort, self.core.abort)),
-                asyncio.ensure_future(self._watch(self.controls.kill, self.core.kill)),
-            ]
-            try:
-                await (self._on_mocap() if self.mode == "mocap" else self._on_deadlines())
-            finally:
-                for watcher in watchers:
-                    watcher.cancel()
-            if self.core.outcome.kind == "refused":
-                lines = self.core.outcome.reason.splitlines()
-                raise FlightRefusedError(
-                    "refused before arming, nothing armed:\n  " + "\n  ".join(lines)
-                    if len(lines) > 1 or lines[0].startswith("gate ")
-                    else lines[0]
-                )
-            return await self._finish()
+            with raised_priority(FLIGHT_NICENESS, self.tell):  # above the machine's other work
+                return await self._fly()
         except BaseException as err:
             if not isinstance(err, FlightRefusedError):
                 self.tell(f"ERROR: {type(err).__name__}: {err}")
@@ -349,6 +334,26 @@ class LiveFlight:
             raise
         finally:
             self._close()
+
+    async def _fly(self) -> FlightResult:
+        await self._before_arming()
+        watchers = [
+            asyncio.ensure_future(self._watch(self.controls.abort, self.core.abort)),
+            asyncio.ensure_future(self._watch(self.controls.kill, self.core.kill)),
+        ]
+        try:
+            await (self._on_mocap() if self.mode == "mocap" else self._on_deadlines())
+        finally:
+            for watcher in watchers:
+                watcher.cancel()
+        if self.core.outcome.kind == "refused":
+            lines = self.core.outcome.reason.splitlines()
+            raise FlightRefusedError(
+                "refused before arming, nothing armed:\n  " + "\n  ".join(lines)
+                if len(lines) > 1 or lines[0].startswith("gate ")
+                else lines[0]
+            )
+        return await self._finish()
 
     def _open(self) -> None:
         """The log folder's fixed part, the link's hooks, the flight's first words."""

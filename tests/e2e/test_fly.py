@@ -147,6 +147,8 @@ def test_circle_with_cfo_mcpcc_on_natnet_mocap(tmp_path: Path) -> None:
     ]  # fmt: skip
     for line in expected:
         assert line in events, line
+    # its loop above the machine's other programs, or said why not (tests/runtime)
+    assert re.search(r"priority: (niceness -5|runs at niceness -?\d+, not -5: raising)", events)
     # the vehicle's own telemetry: it flew OFFBOARD at about 1 m, and ended disarmed
     telemetry = np.genfromtxt(folder / "telemetry.csv", delimiter=",", names=True, dtype=None)
     modes = [m.decode() if isinstance(m, bytes) else m for m in telemetry["mode"]]

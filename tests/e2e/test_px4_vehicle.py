@@ -8,12 +8,17 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
-from sim_bridge.cli import VEHICLE_NICENESS
+from labspec.priority import VEHICLE_NICENESS
 from tests.e2e.conftest import command, first, mavsdk_system, recv, run
+from tests.runtime.test_priority import (
+    DROP_SYS_NICE,
+    may_raise_priority,
+    niceness,
+    no_nice_limit,
+)
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -400,42 +405,26 @@ def test_each_attitude_setpoint_is_receipted_with_when_it_arrived(start_bridge):
         assert receipt.quaternion == pytest.approx(q, abs=1e-7)
 
 
-def _may_raise_priority() -> bool:
-    """Whether this process may lower a niceness: root or CAP_SYS_NICE (bit 23)."""
-    status = Path("/proc/self/status").read_text()
-    effective = int(
-        next(line.split()[1] for line in status.splitlines() if line.startswith("CapEff")), 16
-    )
-    return bool(effective >> 23 & 1)
-
-
-def _niceness(pid: int) -> set[int]:
-    """The niceness of every thread of process ``pid`` (field 19 of its stat)."""
-    return {
-        int(stat.read_text().rsplit(")", 1)[1].split()[16])
-        for stat in Path(f"/proc/{pid}/task").glob("*/stat")
-    }
-
-
 def test_sim_bridge_runs_above_other_programs_as_a_vehicles_own_processor(start_bridge):
     bridge = start_bridge("--quiet", "--mocap", "natnet://127.0.0.1:0")
     bridge.gcs()  # its heartbeat: the NatNet thread has started too
-    if _may_raise_priority():
-        assert _niceness(bridge.process.pid) == {VEHICLE_NICENESS}
+    if may_raise_priority(VEHICLE_NICENESS):
+        assert niceness(bridge.process.pid) == {VEHICLE_NICENESS}
     else:
-        assert f"not {VEHICLE_NICENESS} (raising it needs root or CAP_SYS_NICE)" in bridge.output()
+        assert f"not {VEHICLE_NICENESS}: raising it needs root, CAP_SYS_NICE" in bridge.output()
     chosen = start_bridge("--quiet", "--nice", "5")
     chosen.gcs()
-    assert _niceness(chosen.process.pid) == {5}
+    assert niceness(chosen.process.pid) == {5}
 
 
 def test_a_refused_priority_is_said_and_the_vehicle_runs_at_its_own():
-    """Without CAP_SYS_NICE (dropped by setpriv when the tests run as root)."""
-    drop = ["setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice"]
-    command = [*(drop if _may_raise_priority() else []), sys.executable, "-m", "sim_bridge.cli",
-               "--duration", "0.5", "--quiet", "--mocap", "none", "--gcs", "none",
-               "--mavlink", "udpout:127.0.0.1:9"]  # fmt: skip
-    done = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    """Without CAP_SYS_NICE (dropped by setpriv when the tests run as root) or a nice limit."""
+    drop = DROP_SYS_NICE if may_raise_priority(VEHICLE_NICENESS) else []
+    command = [*drop, sys.executable, "-m", "sim_bridge.cli", "--duration", "0.5", "--quiet",
+               "--mocap", "none", "--gcs", "none", "--mavlink", "udpout:127.0.0.1:9"]  # fmt: skip
+    done = subprocess.run(
+        command, capture_output=True, text=True, timeout=120, preexec_fn=no_nice_limit
+    )
     own = os.getpriority(os.PRIO_PROCESS, 0)
     assert done.returncode == 0, done.stderr
     assert f"runs at niceness {own}, not {VEHICLE_NICENESS}" in done.stderr
