@@ -24,11 +24,17 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-# pytest exits 5 when it collects nothing; make treats any non-zero exit as failure. Two
-# workers (pytest-xdist): most of the suite's time is real-time flights waiting on the
-# clock, so two run side by side; worksteal evens out the long ones at the end.
+# pytest exits 5 when it collects nothing; make treats any non-zero exit as failure.
+# Workers (pytest-xdist): most of the suite's time is real-time flights waiting on the
+# clock; worksteal evens out the long ones at the end. Three on two cores where a flight
+# can run above the CPU-bound tests beside it (sim-bridge at niceness -10, groundctl's
+# loop at -5: labspec/priority.py; this 2-core VM: 9.6 min, and 11.4 with another
+# program busy on a core, against 11-12 min with two); two where raising a priority is
+# refused (at normal priority a third worker starved the flights off their bounds).
+TEST_WORKERS := $(shell $(PYTHON) -c 'import os; os.setpriority(os.PRIO_PROCESS, 0, -10)' 2>/dev/null && echo 3 || echo 2)
+
 test: lint
-	$(BIN)/python -m pytest -n 2 --dist worksteal
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal
 
 # The paper's experiments with every controller (published, mission and re-tuned gains),
 # the per-step cost and the sim's speed; writes docs/results.md and its plots.
