@@ -577,8 +577,10 @@ class LiveFlight:
         try:
             from groundctl.logs.plots import plot_flight
 
-            plot_flight(self.log.folder, f"{self.mission.name}: {self.name}",
-                        self.core.window())  # fmt: skip
+            # on a thread: drawn on the loop they held it, and the link's heartbeats, for
+            # 1.4 s (6 s on a loaded machine: the console showed COMM LOST after a flight)
+            title = f"{self.mission.name}: {self.name}"
+            await asyncio.to_thread(plot_flight, self.log.folder, title, self.core.window())
         except Exception as err:  # plots are a convenience; the data is already safe
             self.tell(f"plots failed: {err!r}")
         return FlightResult(outcome, self.log.folder, metrics)

@@ -188,6 +188,18 @@ async def test_mocap_loss_then_comm_loss(tmp_path: Path) -> None:
                     "FAILSAFE")  # fmt: skip
         await until(pilot, lambda: "GUARD: mocap stale" in log_text(app), 2, "guard event")
         await until(pilot, lambda: not app.last_view.telemetry.armed, 30, "down and disarmed")  # type: ignore[union-attr]
+        worst = 0.0
+
+        def drawn() -> bool:  # the flight's last work, its plots, done
+            nonlocal worst
+            worst = max(worst, app.last_view.heartbeat_age)  # type: ignore[union-attr]
+            return any((tmp_path / "logs").rglob("f_hat.png"))
+
+        await until(pilot, drawn, 30, "the flight's plots")
+        # the link never looked down while it was up: drawn on the flight's event loop, the
+        # plots held the heartbeats back (1.7 s idle, 6.3 s with three test workers on the
+        # two cores); on a thread the age stays under 1 s idle
+        assert worst < HEARTBEAT_TIMEOUT
         await pilot.press("escape")
         assert app.runtime is not None and app.last_view is not None
         # 1 Hz heartbeats still arriving (judged by one coming, not by a margin on a clock)
