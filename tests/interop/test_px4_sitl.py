@@ -262,7 +262,12 @@ def test_a_flight_leaves_px4s_log_in_its_folder_on_its_clock(lab, tmp_path):
                     np.degrees(px4[angle]), most=0.1, min_swing=1.0)  # fmt: skip
         assert lag is not None and lag.correlation > 0.9, angle
         assert abs(lag.seconds) <= 0.010, f"{angle}: {lag}"
-    assert "PX4 log" in (folder / "events.log").read_text()
+    events = (folder / "events.log").read_text()
+    assert "PX4 log" in events
+    # drawn on a thread once the log is in: PX4's attitude beside groundctl's
+    assert (folder / "attitude.png").stat().st_size > 0
+    # the flight's loop above the machine's other programs, or said why not
+    assert re.search(r"priority: (niceness -5|runs at niceness -?\d+, not -5: raising)", events)
 
 
 def test_an_origin_set_again_by_another_program_is_refused_before_arming(lab, tmp_path):
