@@ -37,6 +37,7 @@ import numpy as np
 from groundctl.control.types import ConfigError
 from labspec.arguments import POSITIVE, SEED, whole
 from labspec.lab_params import VISION_LAB
+from labspec.priority import VEHICLE_NICENESS, set_niceness
 from sim_bridge.mocap.server import MocapOptions, NatNetServer
 from sim_bridge.px4_truth import GeodeticOrigin, QuantisedPositionFilter
 
@@ -335,6 +336,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from sim_bridge.cli import mocap_options
 
     args = build_parser().parse_args(argv)
+    # the lab's mocap and its vehicle have processors of their own: above the flight's
+    # programs, as sim-bridge runs (PX4 SITL, started from here, inherits it)
+    refused = set_niceness(VEHICLE_NICENESS)
+    if refused:
+        print(f"sim-bridge px4-lab: {refused}", file=sys.stderr, flush=True)
     stopping = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
