@@ -102,16 +102,6 @@ class PartTimer:
         return timed
 
 
-def _resolve(target: str) -> tuple[Any, str]:
-    module_name, _, path = target.partition(":")
-    module: Any = __import__(module_name, fromlist=["_"])
-    *owners, attr = path.split(".")
-    owner = module
-    for name in owners:
-        owner = getattr(owner, name)
-    return owner, attr
-
-
 @contextmanager
 def _patched(timer: PartTimer, controller_types: list[type]) -> Iterator[None]:
     """Every part's callables wrapped in ``timer`` (those this code base has), put back
@@ -141,8 +131,12 @@ def _patched(timer: PartTimer, controller_types: list[type]) -> Iterator[None]:
 
 def _resolved(target: str) -> tuple[Any, str] | None:
     """``module:Owner.attr`` as (owner, attr), or None where this code base has no such."""
+    module_name, _, path = target.partition(":")
+    *owners, attr = path.split(".")
     try:
-        owner, attr = _resolve(target)
+        owner: Any = __import__(module_name, fromlist=["_"])
+        for name in owners:
+            owner = getattr(owner, name)
     except (AttributeError, ImportError):
         return None
     return (owner, attr) if hasattr(owner, attr) else None
@@ -159,6 +153,8 @@ class Case:
 
 @dataclass(frozen=True)
 class Profile:
+    """One case's profiled flight: each part's exclusive wall time and calls per simulated s."""
+
     case: str
     sim_seconds: float
     wall_seconds: float
